@@ -1,0 +1,139 @@
+"""The chromosome (paper section 5.1), its two encodings, and how each decodes to a Plan.
+
+A chromosome is a pytree: the tour as an int32 permutation (never stored as floats), and the
+angle genes as float leaves.
+
+- "paper": exactly section 5.1. `task[i]` is the configuration at tour position i and
+  `inter[i]` the r intermediates of leg i, whatever task sits there: the angle blocks are
+  positional, so crossover and inversion of the tour do not carry them along.
+- "keyed": `task[k]` is the configuration of task id k (0-based), and `inter[k]` belongs to the
+  leg leaving task k, stored as offsets from the straight joint-space line between the two task
+  configurations of that leg. Reordering the tour keeps every task's configuration, and a leg's
+  intermediates start out on the direct move (offset 0 costs no detour time).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxbump import kinematics
+from jaxbump.problem import Plan, Problem
+
+ENCODINGS = ("paper", "keyed")
+
+
+class Chromosome(NamedTuple):
+    """One individual (add a leading population axis for a population).
+
+    tour:  (M,) int32, 0-based task ids in visiting order.
+    task:  (M, n) float32, rad: task configurations (by tour position, or by task id if keyed).
+    inter: (M, r, n) float32, rad: intermediate configurations (absolute, or offsets if keyed).
+    """
+
+    tour: jax.Array
+    task: jax.Array
+    inter: jax.Array
+
+
+def offset_range(problem: Problem) -> jax.Array:
+    """(n,) half-width of the range keyed offsets are drawn from: a quarter turn of the joint's
+    range each way, enough to swing a link around an obstacle."""
+    return 0.25 * (problem.joint_hi - problem.joint_lo)
+
+
+def _in_limits(problem: Problem, theta):
+    """Angles into the joint range: wrapped for continuous joints, clipped otherwise."""
+    wrapped = kinematics.wrap_angle(theta, problem.joint_lo)
+    clipped = jnp.clip(theta, problem.joint_lo, problem.joint_hi)
+    return jnp.where(problem.continuous, wrapped, clipped)
+
+
+def decode(problem: Problem, chrom: Chromosome, encoding: str) -> Plan:
+    """The Plan (tour order, absolute angles) a chromosome stands for."""
+    if encoding == "paper":
+        return Plan(chrom.tour, chrom.task, chrom.inter)
+    if encoding != "keyed":
+        raise ValueError(f"unknown encoding {encoding!r}")
+    task = chrom.task[chrom.tour]  # (M, n) in tour order
+    nxt = jnp.roll(task, -1, axis=0)
+    delta = nxt - task
+    delta = jnp.where(problem.continuous, jnp.mod(delta + jnp.pi, 2 * jnp.pi) - jnp.pi, delta)
+    r = chrom.inter.shape[-2]
+    frac = (jnp.arange(1, r + 1, dtype=task.dtype) / (r + 1))[None, :, None]
+    line = task[:, None, :] + frac * delta[:, None, :]
+    inter = _in_limits(problem, line + chrom.inter[chrom.tour])
+    return Plan(chrom.tour, task, inter)
+
+
+def task_genes_by_tour_position(chrom: Chromosome, encoding: str) -> jax.Array:
+    """(M,) index into `chrom.task` of the configuration used at each tour position."""
+    if encoding == "paper":
+        return jnp.arange(chrom.tour.shape[-1])
+    return chrom.tour
+
+
+def repair(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
+    """Lamarckian repair: put the tip of every task configuration on its task point
+    (kinematics.reach_task: the last two joints solved analytically, the proximal joints kept
+    where they allow it, CCD first where they do not)."""
+    slots = task_genes_by_tour_position(chrom, encoding)
+    targets = problem.tasks[chrom.tour]  # (M, 2) target of each tour position
+    solve = jax.vmap(kinematics.reach_task, in_axes=(0, 0, None, None, None, None))
+    fixed = solve(
+        chrom.task[slots], targets, problem.link_lengths, problem.base, problem.joint_lo,
+        problem.joint_hi,
+    )
+    return chrom._replace(task=chrom.task.at[slots].set(fixed))
+
+
+def random_chromosome(key, problem: Problem, num_intermediate: int, encoding: str) -> Chromosome:
+    """A uniformly random individual: random tour, angles uniform in the joint limits (offsets
+    uniform in +-offset_range for the keyed encoding)."""
+    key_tour, key_task, key_inter = jax.random.split(key, 3)
+    m, n = problem.num_tasks, problem.num_joints
+    lo, hi = problem.joint_lo, problem.joint_hi
+    tour = jax.random.permutation(key_tour, m).astype(jnp.int32)
+    task = jax.random.uniform(key_task, (m, n), lo.dtype, lo, hi)
+    shape = (m, num_intermediate, n)
+    if encoding == "keyed":
+        # Half of the legs start on the straight joint-space move, half with a random detour.
+        half = offset_range(problem)
+        key_inter, key_direct = jax.random.split(key_inter)
+        inter = jax.random.uniform(key_inter, shape, lo.dtype, -half, half)
+        detour = jax.random.bernoulli(key_direct, 0.5, (m, 1, 1))
+        inter = jnp.where(detour, inter, 0.0)
+    else:
+        inter = jax.random.uniform(key_inter, shape, lo.dtype, lo, hi)
+    return Chromosome(tour, task, inter)
+
+
+def gene_bounds(problem: Problem, num_intermediate: int, encoding: str):
+    """(lo, hi) of every angle gene in the flat order [task genes, intermediate genes]."""
+    m, n = problem.num_tasks, problem.num_joints
+    task_lo = jnp.broadcast_to(problem.joint_lo, (m, n)).reshape(-1)
+    task_hi = jnp.broadcast_to(problem.joint_hi, (m, n)).reshape(-1)
+    if encoding == "keyed":
+        half = offset_range(problem)
+        ilo, ihi = -half, half
+    else:
+        ilo, ihi = problem.joint_lo, problem.joint_hi
+    shape = (m, num_intermediate, n)
+    inter_lo = jnp.broadcast_to(ilo, shape).reshape(-1)
+    inter_hi = jnp.broadcast_to(ihi, shape).reshape(-1)
+    return jnp.concatenate([task_lo, inter_lo]), jnp.concatenate([task_hi, inter_hi])
+
+
+def flat_angles(chrom: Chromosome) -> jax.Array:
+    """The angle genes as one vector [task (M n), inter (M r n)] for one-point crossover."""
+    return jnp.concatenate([chrom.task.reshape(-1), chrom.inter.reshape(-1)])
+
+
+def with_flat_angles(chrom: Chromosome, genes) -> Chromosome:
+    """Inverse of flat_angles."""
+    split = chrom.task.size
+    return chrom._replace(
+        task=genes[:split].reshape(chrom.task.shape), inter=genes[split:].reshape(chrom.inter.shape)
+    )

@@ -1,0 +1,112 @@
+"""The command line: jaxbump solve | verify | show."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from jaxbump.result import ResultError, load_result, write_atomic
+from jaxbump.scene import SceneError, load_scene
+from jaxbump.checker import SolutionError
+
+
+def _solve(args) -> int:
+    from jaxbump import plot
+    from jaxbump.solve import solve
+
+    scene = load_scene(args.scene)
+    out = Path(args.out)
+    sol = solve(
+        scene, seed=args.seed, population=args.population, generations=args.generations,
+        preset=args.preset, progress=not args.quiet,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    sol.result.write(out / "result.json")
+    import matplotlib.pyplot as plt
+
+    for name, fig in (("convergence.png", plot.convergence(sol.history)),
+                      ("tour.png", plot.tour(scene, sol.result))):
+        fig.savefig(out / name, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    r = sol.result
+    print(f"scene {r.scene}: tour {'-'.join(map(str, r.tour + r.tour[:1]))}")
+    print(f"  cycle time {r.cycle_time:.4f} s, objective {r.objective:.6g}, flat {r.flat:.3g}")
+    print(f"  exact check: {'collision-free' if r.collision_free else 'COLLIDES'}, "
+          f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}")
+    print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
+    print(f"  wrote {out / 'result.json'}, {out / 'convergence.png'}, {out / 'tour.png'}")
+    return 0
+
+
+def _verify(args) -> int:
+    from jaxbump.checker import verify
+
+    scene = load_scene(args.scene)
+    result = load_result(args.result)
+    check = verify(scene, result)
+    if args.json:
+        print(json.dumps(check.as_dict()))
+    else:
+        print(f"collision_free: {check.collision_free}")
+        print(f"min_clearance: {check.min_clearance:.6g} (move {check.worst_move}, "
+              f"fraction {check.worst_fraction:.3f})")
+        print(f"max_position_error: {check.max_position_error:.6g}")
+        print(f"joint_limit_violations: {len(check.joint_limit_violations)}")
+        print(f"samples checked: {check.num_samples}")
+    ok = check.collision_free and not check.joint_limit_violations
+    return 0 if ok else 1
+
+
+def _show(args) -> int:
+    print(load_scene(args.scene).summary())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="jaxbump",
+        description="Time-optimal task scheduling of planar arms on a B-spline bump surface.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("solve", help="solve a scene with the GA and write DIR/result.json")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, help="random seed (default: the scene's [ga] seed)")
+    p.add_argument("--population", type=int, help="population size")
+    p.add_argument("--generations", type=int, help="generations per run")
+    p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_solve)
+    p = sub.add_parser("verify", help="re-run the exact checker on a stored result")
+    p.add_argument("scene")
+    p.add_argument("result")
+    p.add_argument("--json", action="store_true", help="print the check as one JSON object")
+    p.set_defaults(func=_verify)
+    p = sub.add_parser("show", help="load a scene and print a summary")
+    p.add_argument("scene")
+    p.set_defaults(func=_show)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("population", "generations"):
+        value = getattr(args, name, None)
+        if value is not None and value < (2 if name == "population" else 1):
+            print(f"jaxbump: --{name} must be >= {2 if name == 'population' else 1}",
+                  file=sys.stderr)
+            return 2
+    try:
+        return args.func(args)
+    except (SceneError, ResultError, SolutionError) as err:
+        print(f"jaxbump: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jaxbump: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

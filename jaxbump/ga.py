@@ -1,0 +1,359 @@
+"""The genetic algorithm (paper section 5) as one compiled generation over a pytree state.
+
+`step(state, problem, params, config)` is one generation: roulette-wheel selection on fitness
+1/E, Order Crossover on the tours and one-point crossover on the angle genes, inversion and
+random-reset mutation, optional elitism and IK repair, then evaluation of the whole population
+as one vmapped batch. `config` (a `GAConfig`) holds what fixes shapes or code paths and is
+static; `params` (a `GAParams`) holds the rates, traced, so a sweep over rates is a vmap.
+`run` scans generations in compiled chunks and returns to the host between chunks only to show
+progress and test termination.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump import chromosome as chrom_lib
+from jaxbump import objective, operators
+from jaxbump.chromosome import Chromosome
+from jaxbump.problem import Problem
+
+# Values of the options beyond the paper, per preset. "paper" is section 5 as written;
+# "default" is what jaxbump recommends (README: "Encodings and presets").
+PRESETS = {
+    "paper": {
+        "encoding": "paper", "selection": "roulette", "mutation": "reset", "crossover": "one_point",
+        "elitism": 0,
+        "repair": "none", "motion_samples": 0, "mutation_sigma": 0.0,
+    },
+    "default": {
+        "encoding": "keyed", "selection": "tournament", "mutation": "gaussian", "crossover": "blocks",
+        "elitism": 2,
+        "repair": "ik", "motion_samples": 8, "mutation_sigma": 0.3,
+    },
+}
+
+
+class GAConfig(NamedTuple):
+    """Static settings: changing one recompiles.
+
+    population:       number of individuals P.
+    num_intermediate: r, intermediate configurations per leg.
+    encoding:         "paper" or "keyed" (see chromosome.py).
+    selection:        "roulette" (the paper: probability proportional to 1/E) or "tournament"
+                      (the best of 3 drawn at random; insensitive to how E is scaled).
+    mutation:         "reset" (the paper: with probability mutation_rate one angle gene is
+                      replaced by a uniform value in its range) or "gaussian" (that, and also
+                      every angle gene with probability mutation_rate gets N(0, sigma) added,
+                      sigma shrinking linearly to a tenth over the run).
+    crossover:        angle genes: "one_point" (the paper) or "blocks" (keyed encoding only:
+                      each task's configuration and leg offsets come whole from either parent,
+                      uniformly, so good configurations of different tasks can be combined).
+    elitism:          the best k of a generation replace the worst k children (0: off).
+    repair:           re-solve the last two joints of task configurations analytically.
+    motion_samples:   configurations inside every move where the search also measures Flat
+                      (0: the paper's eq. 9 alone).
+    """
+
+    population: int
+    num_intermediate: int
+    encoding: str = "keyed"
+    selection: str = "tournament"
+    mutation: str = "gaussian"
+    crossover: str = "blocks"
+    elitism: int = 2
+    repair: bool = True
+    motion_samples: int = 8
+
+
+class GAParams(NamedTuple):
+    """Traced hyperparameters: () float32 each.
+
+    crossover_rate, mutation_rate: probabilities (section 5.3).
+    mutation_sigma: rad, initial step of the gaussian mutation.
+    horizon: generations over which the gaussian step shrinks (the run's generation limit).
+    """
+
+    crossover_rate: jax.Array
+    mutation_rate: jax.Array
+    mutation_sigma: jax.Array
+    horizon: jax.Array
+
+
+class GAState(NamedTuple):
+    """The GA between generations.
+
+    population:  Chromosome with a leading (P,) axis.
+    fitness:     (P,) float32, 1 / E (0 where E is not finite).
+    energy:      (P,) float32, the search energy E of each individual.
+    best:        Chromosome, the best individual seen so far.
+    best_energy: () float32, its E.
+    generation:  () int32, generations done in this run.
+    stall:       () int32, generations since `best` last changed.
+    key:         typed PRNG key.
+    """
+
+    population: Chromosome
+    fitness: jax.Array
+    energy: jax.Array
+    best: Chromosome
+    best_energy: jax.Array
+    generation: jax.Array
+    stall: jax.Array
+    key: jax.Array
+
+
+class Metrics(NamedTuple):
+    """Per-generation figures (scalars; stacked along generations by `run`)."""
+
+    best_energy: jax.Array
+    mean_energy: jax.Array
+    cycle_time: jax.Array
+    flatness: jax.Array
+    position_error: jax.Array
+    active: jax.Array  # False for the no-op steps after termination inside a chunk
+
+
+def make_params(crossover_rate=0.75, mutation_rate=0.035, mutation_sigma=0.3, horizon=500):
+    return GAParams(
+        jnp.float32(crossover_rate), jnp.float32(mutation_rate), jnp.float32(mutation_sigma),
+        jnp.float32(horizon),
+    )
+
+
+def search_energy(problem: Problem, chrom: Chromosome, config: GAConfig) -> jax.Array:
+    """E the search minimizes: eq. 9, plus w2 times the Flat of the moves when
+    config.motion_samples > 0. NaN becomes +inf so it never wins."""
+    plan = chrom_lib.decode(problem, chrom, config.encoding)
+    e = objective.energy(problem, plan)
+    if config.motion_samples:
+        e = e + problem.weights[1] * objective.motion_flatness(problem, plan, config.motion_samples)
+    return jnp.where(jnp.isnan(e), jnp.inf, e)
+
+
+def _evaluate(problem, population, config):
+    energy = jax.vmap(search_energy, in_axes=(None, 0, None))(problem, population, config)
+    fitness = jnp.where(jnp.isfinite(energy) & (energy > 0), 1.0 / energy, 0.0)
+    return energy, fitness
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def init(
+    key, problem: Problem, config: GAConfig, seeds: Chromosome | None = None
+) -> GAState:
+    """A random initial population; `seeds` (leading axis k <= P) replace the first k.
+
+    With config.repair the task configurations are solved analytically from random proximal
+    joints, so D starts near 0 (the analytic-IK initialization).
+    """
+    key, key_pop = jax.random.split(key)
+    keys = jax.random.split(key_pop, config.population)
+    population = jax.vmap(chrom_lib.random_chromosome, in_axes=(0, None, None, None))(
+        keys, problem, config.num_intermediate, config.encoding
+    )
+    if config.repair:
+        population = jax.vmap(chrom_lib.repair, in_axes=(None, 0, None))(
+            problem, population, config.encoding
+        )
+    if seeds is not None:
+        k = seeds.tour.shape[0]
+        population = jax.tree_util.tree_map(lambda p, s: p.at[:k].set(s), population, seeds)
+    energy, fitness = _evaluate(problem, population, config)
+    i = jnp.argmin(energy)
+    return GAState(
+        population=population,
+        fitness=fitness,
+        energy=energy,
+        best=_take(population, i),
+        best_energy=energy[i],
+        generation=jnp.int32(0),
+        stall=jnp.int32(0),
+        key=key,
+    )
+
+
+def _crossover_pair(key, a: Chromosome, b: Chromosome, rate, blocks: bool):
+    key_do, key_cut, key_point = jax.random.split(key, 3)
+    m = a.tour.shape[0]
+    lo, hi = operators.cut_points(key_cut, m)
+    tour1 = operators.order_crossover(a.tour, b.tour, lo, hi)
+    tour2 = operators.order_crossover(b.tour, a.tour, lo, hi)
+    if blocks:
+        # Each task id's block (its configuration and its leg's offsets) from either parent.
+        take_a = jax.random.bernoulli(key_point, 0.5, (m,))
+        mix = lambda x, y: jnp.where(take_a.reshape((m,) + (1,) * (x.ndim - 1)), x, y)  # noqa
+        c1 = Chromosome(tour1, mix(a.task, b.task), mix(a.inter, b.inter))
+        c2 = Chromosome(tour2, mix(b.task, a.task), mix(b.inter, a.inter))
+    else:
+        ga, gb = chrom_lib.flat_angles(a), chrom_lib.flat_angles(b)
+        cut = jax.random.randint(key_point, (), 1, max(ga.shape[0], 2))
+        g1, g2 = operators.one_point_crossover(ga, gb, cut)
+        c1 = chrom_lib.with_flat_angles(a._replace(tour=tour1), g1)
+        c2 = chrom_lib.with_flat_angles(b._replace(tour=tour2), g2)
+    do = jax.random.uniform(key_do) < rate
+    pick = lambda child, parent: jax.tree_util.tree_map(  # noqa: E731
+        lambda c, p: jnp.where(do, c, p), child, parent
+    )
+    return pick(c1, a), pick(c2, b)
+
+
+def _mutate(key, c: Chromosome, rate, sigma, gene_lo, gene_hi, gaussian: bool):
+    key_inv, key_cut, key_reset, key_gene, key_gauss = jax.random.split(key, 5)
+    lo, hi = operators.cut_points(key_cut, c.tour.shape[0])
+    tour = jnp.where(
+        jax.random.uniform(key_inv) < rate, operators.inversion(c.tour, lo, hi), c.tour
+    )
+    genes = chrom_lib.flat_angles(c)
+    genes = jnp.where(
+        jax.random.uniform(key_reset) < rate,
+        operators.random_reset(key_gene, genes, gene_lo, gene_hi),
+        genes,
+    )
+    if gaussian:
+        genes = operators.gaussian_mutation(key_gauss, genes, rate, sigma, gene_lo, gene_hi)
+    return chrom_lib.with_flat_angles(c._replace(tour=tour), genes)
+
+
+def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
+    """One generation. Returns (state, Metrics)."""
+    key, key_select, key_cross, key_mutate = jax.random.split(state.key, 4)
+    size = config.population
+    pairs = (size + 1) // 2
+    if config.selection == "tournament":
+        parents = operators.tournament_selection(key_select, state.fitness, 2 * pairs, 3)
+    else:
+        parents = operators.roulette_selection(key_select, state.fitness, 2 * pairs)
+    mothers = _take(state.population, parents[0::2])
+    fathers = _take(state.population, parents[1::2])
+    kids1, kids2 = jax.vmap(_crossover_pair, in_axes=(0, 0, 0, None, None))(
+        jax.random.split(key_cross, pairs), mothers, fathers, params.crossover_rate,
+        config.crossover == "blocks",
+    )
+    children = jax.tree_util.tree_map(
+        lambda x, y: jnp.concatenate([x, y])[:size], kids1, kids2
+    )
+    gene_lo, gene_hi = chrom_lib.gene_bounds(problem, config.num_intermediate, config.encoding)
+    progress = jnp.minimum(state.generation / jnp.maximum(params.horizon, 1.0), 1.0)
+    sigma = params.mutation_sigma * (1.0 - 0.9 * progress)
+    children = jax.vmap(_mutate, in_axes=(0, 0, None, None, None, None, None))(
+        jax.random.split(key_mutate, size), children, params.mutation_rate, sigma, gene_lo,
+        gene_hi, config.mutation == "gaussian",
+    )
+    if config.repair:
+        children = jax.vmap(chrom_lib.repair, in_axes=(None, 0, None))(
+            problem, children, config.encoding
+        )
+    energy, fitness = _evaluate(problem, children, config)
+    if config.elitism:
+        k = config.elitism
+        elite = jnp.argsort(state.energy)[:k]
+        worst = jnp.argsort(-energy)[:k]
+        children = jax.tree_util.tree_map(
+            lambda c, p: c.at[worst].set(p[elite]), children, state.population
+        )
+        energy = energy.at[worst].set(state.energy[elite])
+        fitness = fitness.at[worst].set(state.fitness[elite])
+    i = jnp.argmin(energy)
+    improved = energy[i] < state.best_energy
+    best = jax.tree_util.tree_map(
+        lambda new, old: jnp.where(improved, new, old), _take(children, i), state.best
+    )
+    best_energy = jnp.where(improved, energy[i], state.best_energy)
+    new_state = GAState(
+        population=children,
+        fitness=fitness,
+        energy=energy,
+        best=best,
+        best_energy=best_energy,
+        generation=state.generation + 1,
+        stall=jnp.where(improved, 0, state.stall + 1).astype(jnp.int32),
+        key=key,
+    )
+    terms = objective.terms(problem, chrom_lib.decode(problem, best, config.encoding))
+    finite = jnp.isfinite(energy)
+    mean = jnp.sum(jnp.where(finite, energy, 0.0)) / jnp.maximum(jnp.sum(finite), 1)
+    metrics = Metrics(
+        best_energy=best_energy,
+        mean_energy=mean,
+        cycle_time=terms.cycle_time,
+        flatness=terms.flatness,
+        position_error=terms.position_error,
+        active=jnp.bool_(True),
+    )
+    return new_state, metrics
+
+
+def _chunk(state, problem, params, max_generations, max_stall, *, config, length):
+    def body(state, _):
+        done = (state.generation >= max_generations) | (state.stall >= max_stall)
+        new, metrics = step(state, problem, params, config)
+        state = jax.tree_util.tree_map(lambda n, o: jnp.where(done, o, n), new, state)
+        return state, metrics._replace(active=~done)
+
+    return jax.lax.scan(body, state, None, length=length)
+
+
+run_chunk = jax.jit(_chunk, static_argnames=("config", "length"))
+run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termination are no-ops.
+
+Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
+
+init_jit = jax.jit(init, static_argnames=("config",))
+
+
+def finished(state: GAState, max_generations: int, max_stall: int) -> bool:
+    return bool(state.generation >= max_generations) or bool(state.stall >= max_stall)
+
+
+def run(
+    key,
+    problem: Problem,
+    params: GAParams,
+    config: GAConfig,
+    *,
+    generations: int,
+    stall_generations: int,
+    chunk: int = 25,
+    seeds: Chromosome | None = None,
+    on_chunk: Callable[[GAState, Metrics], None] | None = None,
+):
+    """One GA run to termination: `generations` generations, or `stall_generations` without a
+    change of the best chromosome, whichever comes first.
+
+    The result does not depend on `chunk` (the host only looks in between). `on_chunk(state,
+    metrics)` is called after every chunk (for a progress bar).
+    Returns (final GAState, Metrics as NumPy arrays over the generations actually run).
+    """
+    state = init_jit(key, problem, config, seeds)
+    history = []
+    max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
+    while not finished(state, generations, stall_generations):
+        state, metrics = run_chunk(state, problem, params, max_gen, max_stall, config=config,
+                                   length=chunk)
+        metrics = jax.tree_util.tree_map(np.asarray, metrics)
+        history.append(metrics)
+        if on_chunk is not None:
+            on_chunk(state, metrics)
+    if history:
+        stacked = Metrics(*(np.concatenate(f) for f in zip(*history, strict=True)))
+        active = stacked.active
+        stacked = Metrics(*(f[active] for f in stacked))
+    else:
+        stacked = Metrics(*(np.zeros(0) for _ in Metrics._fields))
+    return state, stacked
+
+
+def top_individuals(state: GAState, k: int) -> Chromosome:
+    """The best-ever individual followed by the k - 1 best of the final population."""
+    order = jnp.argsort(state.energy)[: max(k - 1, 0)]
+    rest = _take(state.population, order)
+    best = jax.tree_util.tree_map(lambda x: x[None], state.best)
+    return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)

@@ -1,0 +1,117 @@
+"""The objective terms (paper eqs. 5-9) as pure functions of one Plan; vmap them over a batch.
+
+The closed tour is the sequence of M (1 + r) configurations
+    task tour[0], its r intermediates, task tour[1], ..., task tour[M-1], its r intermediates,
+and the moves are between successive configurations, the last one closing back to the first.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxbump import kinematics, surface
+from jaxbump.problem import Plan, Problem
+
+PI = jnp.pi
+
+
+class Terms(NamedTuple):
+    """The terms of E for one plan (all scalars).
+
+    energy:         E = w1 tc + w2 Flat + w3 D (eq. 9).
+    cycle_time:     tc, seconds (eq. 7).
+    flatness:       Flat summed over the M (1 + r) configurations (eq. 5), unit heights.
+    position_error: D, squared tip misses summed over the task points, unit square (eq. 8).
+    """
+
+    energy: jax.Array
+    cycle_time: jax.Array
+    flatness: jax.Array
+    position_error: jax.Array
+
+
+def configuration_sequence(plan: Plan) -> jax.Array:
+    """The closed tour's configurations in order, (M (1 + r), n) radians."""
+    blocks = jnp.concatenate([plan.task_configs[:, None, :], plan.intermediate_configs], axis=1)
+    return blocks.reshape(-1, blocks.shape[-1])
+
+
+def move_deltas(configs, continuous) -> jax.Array:
+    """Joint displacement of every move, (K, n) radians; move k goes from config k to k + 1 mod K.
+
+    With continuous joints each joint turns the shorter way: the displacement is wrapped into
+    [-pi, pi).
+    """
+    delta = jnp.roll(configs, -1, axis=0) - configs
+    wrapped = jnp.mod(delta + PI, 2.0 * PI) - PI
+    return jnp.where(continuous, wrapped, delta)
+
+
+def cycle_time(problem: Problem, plan: Plan) -> jax.Array:
+    """tc (eqs. 6-7): the sum over the M (1 + r) moves of max_j |dtheta_j| / thetadot_j, s."""
+    delta = move_deltas(configuration_sequence(plan), problem.continuous)
+    return jnp.sum(jnp.max(jnp.abs(delta) / problem.joint_velocity, axis=-1))
+
+
+def bump_height(problem: Problem, points) -> jax.Array:
+    """S_z at unit-square points (..., 2); points outside the square are in the wall."""
+    u, v = points[..., 0], points[..., 1]
+    inside = (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (v <= 1.0)
+    height = surface.evaluate(problem.control, problem.table_u, problem.table_v, u, v)
+    return jnp.where(inside, height, problem.wall_height)
+
+
+def config_flatness(problem: Problem, configs) -> jax.Array:
+    """Flat of each configuration (eq. 5), (...,): the integral over s in [0, 1] of S_z(C(s)).
+
+    C is the first-degree B-spline through the joints (eq. 4) with uniform knots, so each link
+    spans 1/n of s; each link's integral is the midpoint rule on `link_t` (L points).
+    """
+    joints = kinematics.forward_kinematics(configs, problem.link_lengths, problem.base)
+    points = kinematics.link_points(joints, problem.link_t)  # (..., n, L, 2)
+    return jnp.mean(bump_height(problem, points), axis=(-2, -1))
+
+
+def flatness(problem: Problem, plan: Plan) -> jax.Array:
+    """Flat (eq. 5) summed over the M (1 + r) configurations of the tour."""
+    return jnp.sum(config_flatness(problem, configuration_sequence(plan)))
+
+
+def position_error(problem: Problem, plan: Plan) -> jax.Array:
+    """D (eq. 8): sum over the task points of ||tip - P||^2 in the unit square."""
+    tips = kinematics.tip(plan.task_configs, problem.link_lengths, problem.base)
+    miss = tips - problem.tasks[plan.tour]
+    return jnp.sum(miss * miss)
+
+
+def terms(problem: Problem, plan: Plan) -> Terms:
+    """All terms of E (eq. 9) for one plan."""
+    tc = cycle_time(problem, plan)
+    flat = flatness(problem, plan)
+    d = position_error(problem, plan)
+    w = problem.weights
+    return Terms(w[0] * tc + w[1] * flat + w[2] * d, tc, flat, d)
+
+
+def energy(problem: Problem, plan: Plan) -> jax.Array:
+    """E = w1 tc + w2 Flat + w3 D (eq. 9)."""
+    return terms(problem, plan).energy
+
+
+def motion_flatness(problem: Problem, plan: Plan, num_samples: int) -> jax.Array:
+    """Flat summed over `num_samples` configurations inside every move (not in eq. 9).
+
+    The paper's Flat sees only the M (1 + r) configurations; a link can sweep through an
+    obstacle between two of them. The search adds this term (weighted like Flat) so that it also
+    sees the moves; reported objectives stay eq. 9.
+    """
+    if num_samples == 0:
+        return jnp.zeros((), problem.control.dtype)
+    configs = configuration_sequence(plan)
+    delta = move_deltas(configs, problem.continuous)
+    frac = (jnp.arange(1, num_samples + 1, dtype=configs.dtype) / (num_samples + 1))[:, None, None]
+    inner = configs[None] + frac * delta[None]  # (m, K, n)
+    return jnp.sum(config_flatness(problem, inner))

@@ -1,0 +1,232 @@
+"""`solve`: a scene to a verified Result, with `runs` successive GA runs (paper section 5.4).
+
+Run k + 1 starts from a random population whose first `seeding_fraction` share is taken from
+run k's best (the best-ever chromosome, then the best of its final population). When all runs
+are done, the best few distinct candidates (every run's best-ever, then the last population's
+best) are checked by the exact checker, and the lowest-E collision-free one is returned; if none
+is collision-free, the lowest-E one, reported as such.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump import chromosome as chrom_lib
+from jaxbump import ga, objective
+from jaxbump.problem import Plan, make_problem
+from jaxbump.result import Result
+from jaxbump.scene import Scene
+from jaxbump.checker import Verification, verify
+
+NUM_CANDIDATES = 8
+
+
+class Settings(NamedTuple):
+    """Every [ga] value, presets resolved (see ga.PRESETS)."""
+
+    population: int
+    generations: int
+    stall_generations: int
+    crossover_rate: float
+    mutation_rate: float
+    seeding_fraction: float
+    runs: int
+    seed: int
+    preset: str
+    encoding: str
+    selection: str
+    mutation: str
+    crossover: str
+    elitism: int
+    repair: str
+    motion_samples: int
+    mutation_sigma: float
+
+
+def settings(scene: Scene, **overrides) -> Settings:
+    """The scene's [ga] table with its preset filled in and `overrides` (not None) applied."""
+    given = {k: v for k, v in scene.ga.items() if v is not None}
+    given.update({k: v for k, v in overrides.items() if v is not None})
+    values = dict(ga.PRESETS[given.get("preset", "default")])
+    values.update(given)
+    values.setdefault("preset", "default")
+    if values["encoding"] != "keyed" and values["crossover"] == "blocks":
+        values["crossover"] = "one_point"  # blocks belong to task ids: keyed encoding only
+    return Settings(**{f: values[f] for f in Settings._fields})
+
+
+def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
+    return ga.GAConfig(
+        population=s.population,
+        num_intermediate=scene.intermediate,
+        encoding=s.encoding,
+        selection=s.selection,
+        mutation=s.mutation,
+        crossover=s.crossover,
+        elitism=min(s.elitism, s.population - 1),
+        repair=s.repair == "ik",
+        motion_samples=s.motion_samples,
+    )
+
+
+class History(NamedTuple):
+    """Per-generation figures over all runs, NumPy arrays of equal length."""
+
+    run: np.ndarray
+    best_energy: np.ndarray
+    mean_energy: np.ndarray
+    cycle_time: np.ndarray
+
+
+class Solution(NamedTuple):
+    result: Result
+    plan: Plan
+    verification: Verification
+    history: History
+    settings: Settings
+
+
+def _distinct(chroms: ga.Chromosome, energies):
+    """Indices of distinct candidates (by tour and genes), in the order given."""
+    seen, keep = set(), []
+    leaves = [np.asarray(x) for x in chroms]
+    for i in range(len(energies)):
+        sig = b"".join(x[i].tobytes() for x in leaves)
+        if sig not in seen:
+            seen.add(sig)
+            keep.append(i)
+    return keep
+
+
+def solve(
+    scene: Scene,
+    *,
+    seed: int | None = None,
+    population: int | None = None,
+    generations: int | None = None,
+    progress: bool = False,
+    chunk: int = 25,
+    **overrides,
+) -> Solution:
+    """Solve a scene with the GA; every figure of the Result is from the exact checker or eq. 9.
+
+    Keyword overrides take any [ga] key (preset, encoding, elitism, runs, ...).
+    """
+    s = settings(scene, seed=seed, population=population, generations=generations, **overrides)
+    config = config_of(scene, s)
+    problem = make_problem(scene)
+    params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
+    start = time.perf_counter()
+    bar = _progress(scene, s) if progress else None
+    key = jax.random.key(s.seed)
+    seeds = None
+    num_seeds = int(s.seeding_fraction * s.population)
+    candidates, history = [], []
+    total_generations = 0
+    for run in range(s.runs):
+        key, key_run = jax.random.split(key)
+        on_chunk = None
+        if bar is not None:
+            on_chunk = _bar_update(bar, scene, problem, config, run, s)
+        state, metrics = ga.run(
+            key_run, problem, params, config, generations=s.generations,
+            stall_generations=s.stall_generations, chunk=chunk, seeds=seeds, on_chunk=on_chunk,
+        )
+        total_generations += int(state.generation)
+        history.append((np.full(len(metrics.best_energy), run), metrics))
+        candidates.append(ga.top_individuals(state, 1))
+        if num_seeds > 0 and run + 1 < s.runs:
+            seeds = ga.top_individuals(state, num_seeds)
+    candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
+    if bar is not None:
+        bar.close()
+    pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
+    energies = np.asarray(
+        jax.vmap(ga.search_energy, in_axes=(None, 0, None))(problem, pool, config)
+    )
+    order = np.argsort(energies, kind="stable")
+    order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
+    order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
+    chosen = None
+    for i in order[:NUM_CANDIDATES]:
+        plan = chrom_lib.decode(problem, jax.tree_util.tree_map(lambda x: x[i], pool), s.encoding)
+        check = verify(scene, plan)
+        if chosen is None or (check.collision_free and not chosen[1].collision_free):
+            chosen = (plan, check)
+        if check.collision_free:
+            break
+    plan, check = chosen
+    wall = time.perf_counter() - start
+    result = make_result(
+        scene, problem, plan, check, generations=total_generations,
+        evaluations=s.population * (total_generations + s.runs), wall_time_s=wall, seed=s.seed,
+    )
+    runs_col = np.concatenate([h[0] for h in history])
+    metrics = [h[1] for h in history]
+    hist = History(
+        run=runs_col,
+        best_energy=np.concatenate([m.best_energy for m in metrics]),
+        mean_energy=np.concatenate([m.mean_energy for m in metrics]),
+        cycle_time=np.concatenate([m.cycle_time for m in metrics]),
+    )
+    return Solution(result, plan, check, hist, s)
+
+
+def make_result(scene, problem, plan: Plan, check: Verification, **info) -> Result:
+    """A Result from a Plan: eq. 5-9 terms in float32 as the optimizer sees them, the rest from
+    the exact check."""
+    terms = objective.terms(problem, plan)
+    return Result(
+        scene=scene.name,
+        tour=[int(t) + 1 for t in np.asarray(plan.tour)],
+        task_configs=np.asarray(plan.task_configs, float).tolist(),
+        intermediate_configs=np.asarray(plan.intermediate_configs, float).tolist(),
+        cycle_time=float(terms.cycle_time),
+        flat=float(terms.flatness),
+        position_error=float(terms.position_error),
+        max_position_error=check.max_position_error,
+        objective=float(terms.energy),
+        collision_free=check.collision_free,
+        min_clearance=check.min_clearance,
+        generations=int(info["generations"]),
+        evaluations=int(info["evaluations"]),
+        wall_time_s=round(float(info["wall_time_s"]), 3),
+        seed=int(info["seed"]),
+    )
+
+
+def _progress(scene, s: Settings):
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=s.generations * s.runs, desc=f"{scene.name}", unit="gen", dynamic_ncols=True,
+        leave=True,
+    )
+
+
+def _bar_update(bar, scene, problem, config, run, s: Settings):
+    """A callback that moves the bar and shows best E, cycle time and the exact feasibility of
+    the current best (checked only when the best changed)."""
+    cache = {}
+    offset = run * s.generations
+
+    def update(state, metrics):
+        done = int(state.generation)
+        bar.n = offset + done
+        key = float(state.best_energy)
+        if key not in cache:
+            plan = chrom_lib.decode(problem, state.best, config.encoding)
+            cache.clear()
+            cache[key] = verify(scene, plan).collision_free
+        bar.set_postfix(
+            run=run + 1, E=f"{key:.4g}", tc=f"{float(metrics.cycle_time[-1]):.3f}s",
+            feasible="yes" if cache[key] else "no",
+        )
+        bar.refresh()
+
+    return update

@@ -1,0 +1,43 @@
+import json
+import subprocess
+import sys
+
+from jaxbump.cli import main
+
+
+def test_solve_verify_and_errors(configs, tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["solve", str(configs / "scene1.toml"), "--out", str(out), "--population", "40",
+                 "--generations", "30", "--quiet"])
+    assert code == 0
+    doc = json.loads((out / "result.json").read_text())
+    assert list(doc) == ["scene", "tour", "task_configs", "intermediate_configs", "cycle_time",
+                         "flat", "position_error", "max_position_error", "objective",
+                         "collision_free", "min_clearance", "generations", "evaluations",
+                         "wall_time_s", "seed"]
+    assert (out / "convergence.png").stat().st_size > 1000
+    assert (out / "tour.png").stat().st_size > 1000
+    capsys.readouterr()
+    code = main(["verify", str(configs / "scene1.toml"), str(out / "result.json"), "--json"])
+    check = json.loads(capsys.readouterr().out)
+    assert check["collision_free"] == doc["collision_free"]
+    assert code == (0 if doc["collision_free"] else 1)
+
+
+def test_scene_error_exits_2_without_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[workspace]\norigin = [0.0, 0.0]\nsize = 1.0\n')
+    proc = subprocess.run([sys.executable, "-m", "jaxbump.cli", "solve", str(bad), "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().count("\n") == 0
+    assert "bad.toml: robot: missing required table" in proc.stderr
+
+
+def test_bad_result_exits_2(configs, tmp_path):
+    res = tmp_path / "r.json"
+    res.write_text("{not json")
+    assert main(["verify", str(configs / "scene1.toml"), str(res)]) == 2
+    res.write_text(json.dumps({"scene": "x"}))
+    assert main(["verify", str(configs / "scene1.toml"), str(res)]) == 2

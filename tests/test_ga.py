@@ -1,0 +1,117 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxbump import chromosome as chrom_lib
+from jaxbump import ga, load_scene, solve
+from jaxbump.checker import verify
+from jaxbump.problem import make_problem
+
+
+@pytest.fixture(scope="module")
+def scene1(configs):
+    return load_scene(configs / "scene1.toml")
+
+
+def _setup(scene, **kw):
+    problem = make_problem(scene)
+    config = ga.GAConfig(population=40, num_intermediate=scene.intermediate, **kw)
+    return problem, config, ga.make_params(0.75, 0.035, 0.3, 50)
+
+
+@pytest.mark.parametrize("preset", ["paper", "default"])
+def test_population_stays_valid(scene1, preset):
+    kw = {} if preset == "default" else dict(
+        encoding="paper", selection="roulette", mutation="reset", crossover="one_point",
+        elitism=0, repair=False, motion_samples=0)
+    problem, config, params = _setup(scene1, **kw)
+    state = ga.init_jit(jax.random.key(0), problem, config)
+    step = jax.jit(ga.step, static_argnames="config")
+    for _ in range(5):
+        state, metrics = step(state, problem, params, config)
+    tours = np.asarray(state.population.tour)
+    assert all(sorted(t) == list(range(scene1.num_tasks)) for t in tours.tolist())
+    assert state.population.tour.dtype == jnp.int32
+    if config.encoding == "paper":  # genes stay in their ranges
+        assert np.all(np.asarray(state.population.task) >= 0)
+        assert np.all(np.asarray(state.population.task) <= 2 * np.pi + 1e-6)
+    # best_energy is the minimum ever seen and matches a re-evaluation of `best`
+    e = ga.search_energy(problem, state.best, config)
+    assert float(e) == pytest.approx(float(state.best_energy), rel=1e-6)
+    assert float(state.best_energy) <= float(np.min(state.energy)) + 1e-7
+
+
+def test_one_compilation_per_chunk_shape(scene1):
+    problem, config, params = _setup(scene1)
+    state = ga.init_jit(jax.random.key(0), problem, config)
+    args = (problem, params, jnp.int32(100), jnp.int32(100))
+    before = ga.run_chunk._cache_size()
+    state, _ = ga.run_chunk(state, *args, config=config, length=3)
+    after_first = ga.run_chunk._cache_size()
+    # new rates and limits are traced: no recompilation on later calls
+    params2 = ga.make_params(0.5, 0.2, 0.1, 60)
+    state, _ = ga.run_chunk(state, problem, params2, jnp.int32(50), jnp.int32(7),
+                            config=config, length=3)
+    state, _ = ga.run_chunk(state, *args, config=config, length=3)
+    assert after_first == before + 1
+    assert ga.run_chunk._cache_size() == after_first
+
+
+def test_determinism_and_chunk_independence(scene1):
+    problem, config, params = _setup(scene1)
+    a, ha = ga.run(jax.random.key(7), problem, params, config, generations=30,
+                   stall_generations=1000, chunk=10)
+    b, hb = ga.run(jax.random.key(7), problem, params, config, generations=30,
+                   stall_generations=1000, chunk=7)
+    for x, y in zip(jax.tree_util.tree_leaves(a.best), jax.tree_util.tree_leaves(b.best),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    np.testing.assert_array_equal(ha.best_energy, hb.best_energy)
+    assert int(a.generation) == 30 and len(ha.best_energy) == 30
+
+
+def test_stall_termination(scene1):
+    problem, config, _ = _setup(scene1)
+    # no crossover, no mutation: children are copies of selected parents, never better
+    frozen = ga.make_params(0.0, 0.0, 0.0, 100)
+    state, hist = ga.run(jax.random.key(1), problem, frozen, config._replace(repair=False),
+                         generations=500, stall_generations=12, chunk=5)
+    assert int(state.stall) == 12
+    assert int(state.generation) == 12
+    assert len(hist.best_energy) == 12
+
+
+def test_seeding_puts_seeds_first(scene1):
+    problem, config, params = _setup(scene1)
+    state, _ = ga.run(jax.random.key(2), problem, params, config, generations=5,
+                      stall_generations=100)
+    seeds = ga.top_individuals(state, 4)
+    np.testing.assert_array_equal(np.asarray(seeds.tour[0]), np.asarray(state.best.tour))
+    new = ga.init_jit(jax.random.key(3), problem, config, seeds)
+    np.testing.assert_array_equal(np.asarray(new.population.task[:4]), np.asarray(seeds.task))
+    assert float(new.best_energy) <= float(state.best_energy) + 1e-7
+
+
+def test_keyed_decode_carries_configurations(scene1):
+    problem, config, _ = _setup(scene1)
+    c = chrom_lib.random_chromosome(jax.random.key(4), problem, scene1.intermediate, "keyed")
+    plan = chrom_lib.decode(problem, c, "keyed")
+    np.testing.assert_array_equal(np.asarray(plan.task_configs), np.asarray(c.task[c.tour]))
+    zero = c._replace(inter=jnp.zeros_like(c.inter))
+    line = chrom_lib.decode(problem, zero, "keyed")
+    # zero offsets lie on the straight joint-space line between the two task configurations
+    a, b = np.asarray(line.task_configs[0]), np.asarray(line.task_configs[1])
+    np.testing.assert_allclose(line.intermediate_configs[0, 0], a + (b - a) / 3, atol=1e-5)
+
+
+def test_solve_small_end_to_end(scene1):
+    sol = solve(scene1, seed=0, population=60, generations=60, runs=2)
+    r = sol.result
+    assert sorted(r.tour) == [1, 2, 3]
+    check = verify(scene1, r)
+    assert check.collision_free == r.collision_free
+    assert check.max_position_error == pytest.approx(r.max_position_error)
+    assert r.max_position_error < 0.01 * scene1.size
+    assert r.evaluations == 60 * (r.generations + 2)
+    assert len(sol.history.best_energy) == r.generations
