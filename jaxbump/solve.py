@@ -2,7 +2,7 @@
 
 Run k + 1 starts from a random population whose first `seeding_fraction` share is taken from
 run k's best (the best-ever chromosome, then the best of its final population). When all runs
-are done, the best few distinct candidates (every run's best-ever, then the last population's
+are done, the best distinct candidates (every run's best-ever, then the last population's
 best) are checked by the exact checker, and the lowest-E collision-free one is returned; if none
 is collision-free, the lowest-E one, reported as such.
 """
@@ -23,7 +23,7 @@ from jaxbump.result import Result
 from jaxbump.scene import Scene
 from jaxbump.checker import Verification, verify
 
-NUM_CANDIDATES = 8
+NUM_CANDIDATES = 32  # distinct candidates checked exactly, best E first, until one is collision-free
 
 
 class Settings(NamedTuple):
