@@ -26,8 +26,9 @@ def main():
     here = Path(__file__).resolve().parents[1]
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=seeds_arg, default=list(range(5)))
-    parser.add_argument("--scenes", nargs="*", default=[str(here / "configs" / f"scene{i}.toml")
-                                                        for i in (1, 2, 3)])
+    parser.add_argument(
+        "--scenes", nargs="*", default=[str(here / "configs" / f"scene{i}.toml") for i in (1, 2, 3)]
+    )
     parser.add_argument("--out", default=None, help="write each result.json here")
     parser.add_argument("--preset", default=None)
     args = parser.parse_args()
@@ -37,25 +38,36 @@ def main():
         for seed in args.seeds:
             r = solve(scene, seed=seed, preset=args.preset).result
             ok = r.collision_free and r.max_position_error < 0.01 * scene.size
-            row = dict(scene=scene.name, seed=seed, tour="-".join(map(str, r.tour)),
-                       cycle_time=round(r.cycle_time, 4), collision_free=r.collision_free,
-                       min_clearance=round(r.min_clearance, 4),
-                       max_position_error=r.max_position_error, generations=r.generations,
-                       wall_time_s=r.wall_time_s, ok=ok)
+            row = dict(
+                scene=scene.name,
+                seed=seed,
+                tour="-".join(map(str, r.tour)),
+                cycle_time=round(r.cycle_time, 4),
+                collision_free=r.collision_free,
+                min_clearance=round(r.min_clearance, 4),
+                max_position_error=r.max_position_error,
+                generations=r.generations,
+                wall_time_s=r.wall_time_s,
+                ok=ok,
+            )
             rows.append(row)
             print(json.dumps(row), flush=True)
             if args.out:
                 out = Path(args.out) / f"{scene.name}-seed{seed}.json"
                 r.write(out)
-    print("\n| scene | seeds ok (collision-free, error < 1%) | cycle time min / median / max (s) "
-          "| median wall (s) |")
+    print(
+        "\n| scene | seeds ok (collision-free, error < 1%) | cycle time min / median / max (s) "
+        "| median wall (s) |"
+    )
     print("|---|---|---|---|")
     for name in dict.fromkeys(r["scene"] for r in rows):
         sub = [r for r in rows if r["scene"] == name]
         tcs = [r["cycle_time"] for r in sub]
-        print(f"| {name} | {sum(r['ok'] for r in sub)}/{len(sub)} | {min(tcs):.3f} / "
-              f"{statistics.median(tcs):.3f} / {max(tcs):.3f} | "
-              f"{statistics.median(r['wall_time_s'] for r in sub):.1f} |")
+        print(
+            f"| {name} | {sum(r['ok'] for r in sub)}/{len(sub)} | {min(tcs):.3f} / "
+            f"{statistics.median(tcs):.3f} / {max(tcs):.3f} | "
+            f"{statistics.median(r['wall_time_s'] for r in sub):.1f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ Implements Xidias, Zacharia & Aspragathos (Robotica 28, 2010): obstacles as bump
 surface, the arm as a polyline on it, and a GA over tour and configurations, all in JAX.
 """
 
+from jaxbump.checker import Verification, verify
 from jaxbump.chromosome import Chromosome
 from jaxbump.ga import GAConfig, GAParams, GAState
 from jaxbump.objective import Terms, cycle_time, energy, flatness, position_error, terms
@@ -12,11 +13,30 @@ from jaxbump.result import Result, ResultError, load_result
 from jaxbump.scene import Scene, SceneError, load_scene, parse_scene
 from jaxbump.solve import solve
 from jaxbump.surface import surface_height
-from jaxbump.checker import Verification, verify
 
 __all__ = [
-    "Chromosome", "GAConfig", "GAParams", "GAState", "Plan", "Problem", "Result", "ResultError",
-    "Scene", "SceneError", "Terms", "Verification", "cycle_time", "energy", "flatness",
-    "load_result", "load_scene", "make_problem", "parse_scene", "position_error", "solve",
-    "surface_height", "terms", "verify",
+    "Chromosome",
+    "GAConfig",
+    "GAParams",
+    "GAState",
+    "Plan",
+    "Problem",
+    "Result",
+    "ResultError",
+    "Scene",
+    "SceneError",
+    "Terms",
+    "Verification",
+    "cycle_time",
+    "energy",
+    "flatness",
+    "load_result",
+    "load_scene",
+    "make_problem",
+    "parse_scene",
+    "position_error",
+    "solve",
+    "surface_height",
+    "terms",
+    "verify",
 ]

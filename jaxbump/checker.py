@@ -1,4 +1,4 @@
-"""The exact checker (`jaxbump.verify`): a whole motion against the polygons themselves, in float64 NumPy.
+"""The exact checker (`jaxbump.verify`): a whole motion against the polygons, in float64.
 
 The bump surface is the optimizer's view of the obstacles; this module is the truth that every
 result reports. It never looks at the surface. Every move between successive configurations is
@@ -152,9 +152,9 @@ def _link_clearance(scene: Scene, joints) -> np.ndarray:
     clearance = wall - half
     for poly in scene.obstacles:
         start, end = geometry.polygon_edges(poly)
-        dist = geometry.segment_segment_distance(
-            a[..., None, :], b[..., None, :], start, end
-        ).min(-1)
+        dist = geometry.segment_segment_distance(a[..., None, :], b[..., None, :], start, end).min(
+            -1
+        )
         inside = geometry.point_in_polygon(a, poly)  # an endpoint inside, no edge crossed
         dist = np.where(inside, 0.0, dist)
         hit = dist == 0.0

@@ -83,7 +83,11 @@ def repair(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
     targets = problem.tasks[chrom.tour]  # (M, 2) target of each tour position
     solve = jax.vmap(kinematics.reach_task, in_axes=(0, 0, None, None, None, None))
     fixed = solve(
-        chrom.task[slots], targets, problem.link_lengths, problem.base, problem.joint_lo,
+        chrom.task[slots],
+        targets,
+        problem.link_lengths,
+        problem.base,
+        problem.joint_lo,
         problem.joint_hi,
     )
     return chrom._replace(task=chrom.task.at[slots].set(fixed))

@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from jaxbump.result import ResultError, load_result, write_atomic
-from jaxbump.scene import SceneError, load_scene
 from jaxbump.checker import SolutionError
+from jaxbump.result import ResultError, load_result
+from jaxbump.scene import SceneError, load_scene
 
 
 def _solve(args) -> int:
@@ -19,22 +19,30 @@ def _solve(args) -> int:
     scene = load_scene(args.scene)
     out = Path(args.out)
     sol = solve(
-        scene, seed=args.seed, population=args.population, generations=args.generations,
-        preset=args.preset, progress=not args.quiet,
+        scene,
+        seed=args.seed,
+        population=args.population,
+        generations=args.generations,
+        preset=args.preset,
+        progress=not args.quiet,
     )
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
     import matplotlib.pyplot as plt
 
-    for name, fig in (("convergence.png", plot.convergence(sol.history)),
-                      ("tour.png", plot.tour(scene, sol.result))):
+    for name, fig in (
+        ("convergence.png", plot.convergence(sol.history)),
+        ("tour.png", plot.tour(scene, sol.result)),
+    ):
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
         plt.close(fig)
     r = sol.result
     print(f"scene {r.scene}: tour {'-'.join(map(str, r.tour + r.tour[:1]))}")
     print(f"  cycle time {r.cycle_time:.4f} s, objective {r.objective:.6g}, flat {r.flat:.3g}")
-    print(f"  exact check: {'collision-free' if r.collision_free else 'COLLIDES'}, "
-          f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}")
+    print(
+        f"  exact check: {'collision-free' if r.collision_free else 'COLLIDES'}, "
+        f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}"
+    )
     print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
     print(f"  wrote {out / 'result.json'}, {out / 'convergence.png'}, {out / 'tour.png'}")
     return 0
@@ -50,8 +58,10 @@ def _verify(args) -> int:
         print(json.dumps(check.as_dict()))
     else:
         print(f"collision_free: {check.collision_free}")
-        print(f"min_clearance: {check.min_clearance:.6g} (move {check.worst_move}, "
-              f"fraction {check.worst_fraction:.3f})")
+        print(
+            f"min_clearance: {check.min_clearance:.6g} (move {check.worst_move}, "
+            f"fraction {check.worst_fraction:.3f})"
+        )
         print(f"max_position_error: {check.max_position_error:.6g}")
         print(f"joint_limit_violations: {len(check.joint_limit_violations)}")
         print(f"samples checked: {check.num_samples}")
@@ -95,8 +105,9 @@ def main(argv=None) -> int:
     for name in ("population", "generations"):
         value = getattr(args, name, None)
         if value is not None and value < (2 if name == "population" else 1):
-            print(f"jaxbump: --{name} must be >= {2 if name == 'population' else 1}",
-                  file=sys.stderr)
+            print(
+                f"jaxbump: --{name} must be >= {2 if name == 'population' else 1}", file=sys.stderr
+            )
             return 2
     try:
         return args.func(args)

@@ -27,14 +27,24 @@ from jaxbump.problem import Problem
 # "default" is what jaxbump recommends (README: "Encodings and presets").
 PRESETS = {
     "paper": {
-        "encoding": "paper", "selection": "roulette", "mutation": "reset", "crossover": "one_point",
+        "encoding": "paper",
+        "selection": "roulette",
+        "mutation": "reset",
+        "crossover": "one_point",
         "elitism": 0,
-        "repair": "none", "motion_samples": 0, "mutation_sigma": 0.0,
+        "repair": "none",
+        "motion_samples": 0,
+        "mutation_sigma": 0.0,
     },
     "default": {
-        "encoding": "keyed", "selection": "tournament", "mutation": "gaussian", "crossover": "blocks",
+        "encoding": "keyed",
+        "selection": "tournament",
+        "mutation": "gaussian",
+        "crossover": "blocks",
         "elitism": 2,
-        "repair": "ik", "motion_samples": 8, "mutation_sigma": 0.3,
+        "repair": "ik",
+        "motion_samples": 8,
+        "mutation_sigma": 0.3,
     },
 }
 
@@ -121,7 +131,9 @@ class Metrics(NamedTuple):
 
 def make_params(crossover_rate=0.75, mutation_rate=0.035, mutation_sigma=0.3, horizon=500):
     return GAParams(
-        jnp.float32(crossover_rate), jnp.float32(mutation_rate), jnp.float32(mutation_sigma),
+        jnp.float32(crossover_rate),
+        jnp.float32(mutation_rate),
+        jnp.float32(mutation_sigma),
         jnp.float32(horizon),
     )
 
@@ -142,13 +154,12 @@ def _evaluate(problem, population, config):
     return energy, fitness
 
 
-def _take(tree, idx):
+def take(tree, idx):
+    """Index the leading (population) axis of every leaf."""
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
 
-def init(
-    key, problem: Problem, config: GAConfig, seeds: Chromosome | None = None
-) -> GAState:
+def init(key, problem: Problem, config: GAConfig, seeds: Chromosome | None = None) -> GAState:
     """A random initial population; `seeds` (leading axis k <= P) replace the first k.
 
     With config.repair the task configurations are solved analytically from random proximal
@@ -172,7 +183,7 @@ def init(
         population=population,
         fitness=fitness,
         energy=energy,
-        best=_take(population, i),
+        best=take(population, i),
         best_energy=energy[i],
         generation=jnp.int32(0),
         stall=jnp.int32(0),
@@ -231,21 +242,27 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         parents = operators.tournament_selection(key_select, state.fitness, 2 * pairs, 3)
     else:
         parents = operators.roulette_selection(key_select, state.fitness, 2 * pairs)
-    mothers = _take(state.population, parents[0::2])
-    fathers = _take(state.population, parents[1::2])
+    mothers = take(state.population, parents[0::2])
+    fathers = take(state.population, parents[1::2])
     kids1, kids2 = jax.vmap(_crossover_pair, in_axes=(0, 0, 0, None, None))(
-        jax.random.split(key_cross, pairs), mothers, fathers, params.crossover_rate,
+        jax.random.split(key_cross, pairs),
+        mothers,
+        fathers,
+        params.crossover_rate,
         config.crossover == "blocks",
     )
-    children = jax.tree_util.tree_map(
-        lambda x, y: jnp.concatenate([x, y])[:size], kids1, kids2
-    )
+    children = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y])[:size], kids1, kids2)
     gene_lo, gene_hi = chrom_lib.gene_bounds(problem, config.num_intermediate, config.encoding)
     progress = jnp.minimum(state.generation / jnp.maximum(params.horizon, 1.0), 1.0)
     sigma = params.mutation_sigma * (1.0 - 0.9 * progress)
     children = jax.vmap(_mutate, in_axes=(0, 0, None, None, None, None, None))(
-        jax.random.split(key_mutate, size), children, params.mutation_rate, sigma, gene_lo,
-        gene_hi, config.mutation == "gaussian",
+        jax.random.split(key_mutate, size),
+        children,
+        params.mutation_rate,
+        sigma,
+        gene_lo,
+        gene_hi,
+        config.mutation == "gaussian",
     )
     if config.repair:
         children = jax.vmap(chrom_lib.repair, in_axes=(None, 0, None))(
@@ -264,7 +281,7 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     i = jnp.argmin(energy)
     improved = energy[i] < state.best_energy
     best = jax.tree_util.tree_map(
-        lambda new, old: jnp.where(improved, new, old), _take(children, i), state.best
+        lambda new, old: jnp.where(improved, new, old), take(children, i), state.best
     )
     best_energy = jnp.where(improved, energy[i], state.best_energy)
     new_state = GAState(
@@ -291,9 +308,15 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     return new_state, metrics
 
 
+def finished(state: GAState, max_generations, max_stall):
+    """Termination (section 5.4): the generation limit, or the best unchanged for max_stall
+    generations. Traced inside a chunk, and evaluated on the host between chunks."""
+    return (state.generation >= max_generations) | (state.stall >= max_stall)
+
+
 def _chunk(state, problem, params, max_generations, max_stall, *, config, length):
     def body(state, _):
-        done = (state.generation >= max_generations) | (state.stall >= max_stall)
+        done = finished(state, max_generations, max_stall)
         new, metrics = step(state, problem, params, config)
         state = jax.tree_util.tree_map(lambda n, o: jnp.where(done, o, n), new, state)
         return state, metrics._replace(active=~done)
@@ -307,10 +330,6 @@ run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termina
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
 
 init_jit = jax.jit(init, static_argnames=("config",))
-
-
-def finished(state: GAState, max_generations: int, max_stall: int) -> bool:
-    return bool(state.generation >= max_generations) or bool(state.stall >= max_stall)
 
 
 def run(
@@ -335,9 +354,10 @@ def run(
     state = init_jit(key, problem, config, seeds)
     history = []
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
-    while not finished(state, generations, stall_generations):
-        state, metrics = run_chunk(state, problem, params, max_gen, max_stall, config=config,
-                                   length=chunk)
+    while not bool(finished(state, max_gen, max_stall)):
+        state, metrics = run_chunk(
+            state, problem, params, max_gen, max_stall, config=config, length=chunk
+        )
         metrics = jax.tree_util.tree_map(np.asarray, metrics)
         history.append(metrics)
         if on_chunk is not None:
@@ -354,6 +374,6 @@ def run(
 def top_individuals(state: GAState, k: int) -> Chromosome:
     """The best-ever individual followed by the k - 1 best of the final population."""
     order = jnp.argsort(state.energy)[: max(k - 1, 0)]
-    rest = _take(state.population, order)
+    rest = take(state.population, order)
     best = jax.tree_util.tree_map(lambda x: x[None], state.best)
     return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)

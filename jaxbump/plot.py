@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon
 
-matplotlib.use("Agg") if matplotlib.get_backend().lower() in ("", "agg") else None
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-import jaxbump.checker as verify_lib  # noqa: E402
+import jaxbump.checker as verify_lib
 
 
 def _workspace_axes(scene, ax=None):
@@ -50,12 +47,13 @@ def tour(scene, result, ax=None):
     tips = np.vstack([tips, tips[:1]])
     ax.plot(tips[:, 0], tips[:, 1], "-", color="tab:red", lw=1.2, label="tip path")
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(tour_ids)))
-    for i, t in enumerate(tour_ids):
+    for i in range(len(tour_ids)):
         _draw_arm(ax, scene, task[i], color=colors[i], lw=2, alpha=0.9)
     for k, p in enumerate(scene.tasks):
         ax.plot(*p, "k*", ms=10)
-        ax.annotate(str(k + 1), p, xytext=(5, 5), textcoords="offset points", fontsize=12,
-                    weight="bold")
+        ax.annotate(
+            str(k + 1), p, xytext=(5, 5), textcoords="offset points", fontsize=12, weight="bold"
+        )
     ax.plot(*scene.base, "ks", ms=8)
     order = "-".join(str(int(t) + 1) for t in tour_ids) + f"-{int(tour_ids[0]) + 1}"
     title = f"{scene.name}: tour {order}"

@@ -10,9 +10,21 @@ import tempfile
 from pathlib import Path
 
 FIELDS = (
-    "scene", "tour", "task_configs", "intermediate_configs", "cycle_time", "flat",
-    "position_error", "max_position_error", "objective", "collision_free", "min_clearance",
-    "generations", "evaluations", "wall_time_s", "seed",
+    "scene",
+    "tour",
+    "task_configs",
+    "intermediate_configs",
+    "cycle_time",
+    "flat",
+    "position_error",
+    "max_position_error",
+    "objective",
+    "collision_free",
+    "min_clearance",
+    "generations",
+    "evaluations",
+    "wall_time_s",
+    "seed",
 )
 
 

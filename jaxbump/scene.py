@@ -357,10 +357,13 @@ def _build(doc: dict, source: str) -> Scene:
         for i, t in enumerate(sections.get("obstacle", []))
     ]
     tasks = [
-        read_table(t, "task", f"task[{i}].")["point"] for i, t in enumerate(sections.get("task", []))
+        read_table(t, "task", f"task[{i}].")["point"]
+        for i, t in enumerate(sections.get("task", []))
     ]
     if len(tasks) < 2:
-        raise SceneError(f"{source}: task: at least two [[task]] tables are needed, got {len(tasks)}")
+        raise SceneError(
+            f"{source}: task: at least two [[task]] tables are needed, got {len(tasks)}"
+        )
     opt = {s: read_table(sections.get(s, {}), s, f"{s}.") for s in _OPTIONAL_SECTIONS}
 
     n = len(robot["link_lengths"])
@@ -378,7 +381,9 @@ def _build(doc: dict, source: str) -> Scene:
         failer("objective.weights")(f"must sum to 1, got {float(np.sum(weights)):.6g}")
     degree = tuple(surface["degree"])
     if surface["grid"] < max(degree) + 1:
-        failer("surface.grid")(f"must be at least degree + 1 = {max(degree) + 1}, got {surface['grid']}")
+        failer("surface.grid")(
+            f"must be at least degree + 1 = {max(degree) + 1}, got {surface['grid']}"
+        )
 
     scene = Scene(
         name=top["name"],

@@ -18,12 +18,13 @@ import numpy as np
 
 from jaxbump import chromosome as chrom_lib
 from jaxbump import ga, objective
+from jaxbump.checker import Verification, verify
 from jaxbump.problem import Plan, make_problem
 from jaxbump.result import Result
 from jaxbump.scene import Scene
-from jaxbump.checker import Verification, verify
 
-NUM_CANDIDATES = 32  # distinct candidates checked exactly, best E first, until one is collision-free
+# Distinct candidates checked exactly, best E first, until one is collision-free.
+NUM_CANDIDATES = 32
 
 
 class Settings(NamedTuple):
@@ -134,8 +135,15 @@ def solve(
         if bar is not None:
             on_chunk = _bar_update(bar, scene, problem, config, run, s)
         state, metrics = ga.run(
-            key_run, problem, params, config, generations=s.generations,
-            stall_generations=s.stall_generations, chunk=chunk, seeds=seeds, on_chunk=on_chunk,
+            key_run,
+            problem,
+            params,
+            config,
+            generations=s.generations,
+            stall_generations=s.stall_generations,
+            chunk=chunk,
+            seeds=seeds,
+            on_chunk=on_chunk,
         )
         total_generations += int(state.generation)
         history.append((np.full(len(metrics.best_energy), run), metrics))
@@ -154,7 +162,7 @@ def solve(
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     chosen = None
     for i in order[:NUM_CANDIDATES]:
-        plan = chrom_lib.decode(problem, jax.tree_util.tree_map(lambda x: x[i], pool), s.encoding)
+        plan = chrom_lib.decode(problem, ga.take(pool, i), s.encoding)
         check = verify(scene, plan)
         if chosen is None or (check.collision_free and not chosen[1].collision_free):
             chosen = (plan, check)
@@ -163,8 +171,14 @@ def solve(
     plan, check = chosen
     wall = time.perf_counter() - start
     result = make_result(
-        scene, problem, plan, check, generations=total_generations,
-        evaluations=s.population * (total_generations + s.runs), wall_time_s=wall, seed=s.seed,
+        scene,
+        problem,
+        plan,
+        check,
+        generations=total_generations,
+        evaluations=s.population * (total_generations + s.runs),
+        wall_time_s=wall,
+        seed=s.seed,
     )
     runs_col = np.concatenate([h[0] for h in history])
     metrics = [h[1] for h in history]
@@ -204,7 +218,10 @@ def _progress(scene, s: Settings):
     from tqdm.auto import tqdm
 
     return tqdm(
-        total=s.generations * s.runs, desc=f"{scene.name}", unit="gen", dynamic_ncols=True,
+        total=s.generations * s.runs,
+        desc=f"{scene.name}",
+        unit="gen",
+        dynamic_ncols=True,
         leave=True,
     )
 
@@ -224,7 +241,9 @@ def _bar_update(bar, scene, problem, config, run, s: Settings):
             cache.clear()
             cache[key] = verify(scene, plan).collision_free
         bar.set_postfix(
-            run=run + 1, E=f"{key:.4g}", tc=f"{float(metrics.cycle_time[-1]):.3f}s",
+            run=run + 1,
+            E=f"{key:.4g}",
+            tc=f"{float(metrics.cycle_time[-1]):.3f}s",
             feasible="yes" if cache[key] else "no",
         )
         bar.refresh()

@@ -7,14 +7,38 @@ from jaxbump.cli import main
 
 def test_solve_verify_and_errors(configs, tmp_path, capsys):
     out = tmp_path / "run"
-    code = main(["solve", str(configs / "scene1.toml"), "--out", str(out), "--population", "40",
-                 "--generations", "30", "--quiet"])
+    code = main(
+        [
+            "solve",
+            str(configs / "scene1.toml"),
+            "--out",
+            str(out),
+            "--population",
+            "40",
+            "--generations",
+            "30",
+            "--quiet",
+        ]
+    )
     assert code == 0
     doc = json.loads((out / "result.json").read_text())
-    assert list(doc) == ["scene", "tour", "task_configs", "intermediate_configs", "cycle_time",
-                         "flat", "position_error", "max_position_error", "objective",
-                         "collision_free", "min_clearance", "generations", "evaluations",
-                         "wall_time_s", "seed"]
+    assert list(doc) == [
+        "scene",
+        "tour",
+        "task_configs",
+        "intermediate_configs",
+        "cycle_time",
+        "flat",
+        "position_error",
+        "max_position_error",
+        "objective",
+        "collision_free",
+        "min_clearance",
+        "generations",
+        "evaluations",
+        "wall_time_s",
+        "seed",
+    ]
     assert (out / "convergence.png").stat().st_size > 1000
     assert (out / "tour.png").stat().st_size > 1000
     capsys.readouterr()
@@ -27,8 +51,11 @@ def test_solve_verify_and_errors(configs, tmp_path, capsys):
 def test_scene_error_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\n[workspace]\norigin = [0.0, 0.0]\nsize = 1.0\n')
-    proc = subprocess.run([sys.executable, "-m", "jaxbump.cli", "solve", str(bad), "--out",
-                           str(tmp_path / "o")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxbump.cli", "solve", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0

@@ -22,9 +22,19 @@ def _setup(scene, **kw):
 
 @pytest.mark.parametrize("preset", ["paper", "default"])
 def test_population_stays_valid(scene1, preset):
-    kw = {} if preset == "default" else dict(
-        encoding="paper", selection="roulette", mutation="reset", crossover="one_point",
-        elitism=0, repair=False, motion_samples=0)
+    kw = (
+        {}
+        if preset == "default"
+        else dict(
+            encoding="paper",
+            selection="roulette",
+            mutation="reset",
+            crossover="one_point",
+            elitism=0,
+            repair=False,
+            motion_samples=0,
+        )
+    )
     problem, config, params = _setup(scene1, **kw)
     state = ga.init_jit(jax.random.key(0), problem, config)
     step = jax.jit(ga.step, static_argnames="config")
@@ -51,8 +61,9 @@ def test_one_compilation_per_chunk_shape(scene1):
     after_first = ga.run_chunk._cache_size()
     # new rates and limits are traced: no recompilation on later calls
     params2 = ga.make_params(0.5, 0.2, 0.1, 60)
-    state, _ = ga.run_chunk(state, problem, params2, jnp.int32(50), jnp.int32(7),
-                            config=config, length=3)
+    state, _ = ga.run_chunk(
+        state, problem, params2, jnp.int32(50), jnp.int32(7), config=config, length=3
+    )
     state, _ = ga.run_chunk(state, *args, config=config, length=3)
     assert after_first == before + 1
     assert ga.run_chunk._cache_size() == after_first
@@ -60,12 +71,15 @@ def test_one_compilation_per_chunk_shape(scene1):
 
 def test_determinism_and_chunk_independence(scene1):
     problem, config, params = _setup(scene1)
-    a, ha = ga.run(jax.random.key(7), problem, params, config, generations=30,
-                   stall_generations=1000, chunk=10)
-    b, hb = ga.run(jax.random.key(7), problem, params, config, generations=30,
-                   stall_generations=1000, chunk=7)
-    for x, y in zip(jax.tree_util.tree_leaves(a.best), jax.tree_util.tree_leaves(b.best),
-                    strict=True):
+    a, ha = ga.run(
+        jax.random.key(7), problem, params, config, generations=30, stall_generations=1000, chunk=10
+    )
+    b, hb = ga.run(
+        jax.random.key(7), problem, params, config, generations=30, stall_generations=1000, chunk=7
+    )
+    for x, y in zip(
+        jax.tree_util.tree_leaves(a.best), jax.tree_util.tree_leaves(b.best), strict=True
+    ):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     np.testing.assert_array_equal(ha.best_energy, hb.best_energy)
     assert int(a.generation) == 30 and len(ha.best_energy) == 30
@@ -75,8 +89,15 @@ def test_stall_termination(scene1):
     problem, config, _ = _setup(scene1)
     # no crossover, no mutation: children are copies of selected parents, never better
     frozen = ga.make_params(0.0, 0.0, 0.0, 100)
-    state, hist = ga.run(jax.random.key(1), problem, frozen, config._replace(repair=False),
-                         generations=500, stall_generations=12, chunk=5)
+    state, hist = ga.run(
+        jax.random.key(1),
+        problem,
+        frozen,
+        config._replace(repair=False),
+        generations=500,
+        stall_generations=12,
+        chunk=5,
+    )
     assert int(state.stall) == 12
     assert int(state.generation) == 12
     assert len(hist.best_energy) == 12
@@ -84,8 +105,9 @@ def test_stall_termination(scene1):
 
 def test_seeding_puts_seeds_first(scene1):
     problem, config, params = _setup(scene1)
-    state, _ = ga.run(jax.random.key(2), problem, params, config, generations=5,
-                      stall_generations=100)
+    state, _ = ga.run(
+        jax.random.key(2), problem, params, config, generations=5, stall_generations=100
+    )
     seeds = ga.top_individuals(state, 4)
     np.testing.assert_array_equal(np.asarray(seeds.tour[0]), np.asarray(state.best.tour))
     new = ga.init_jit(jax.random.key(3), problem, config, seeds)

@@ -26,8 +26,9 @@ def test_batched_fk_is_loop():
     loop = jnp.stack([kinematics.forward_kinematics(t, L, BASE) for t in th])
     np.testing.assert_allclose(batched, loop, atol=1e-6)
     # every link keeps its length
-    np.testing.assert_allclose(jnp.linalg.norm(jnp.diff(batched, axis=1), axis=-1),
-                               jnp.broadcast_to(L, (5, 3)), atol=1e-5)
+    np.testing.assert_allclose(
+        jnp.linalg.norm(jnp.diff(batched, axis=1), axis=-1), jnp.broadcast_to(L, (5, 3)), atol=1e-5
+    )
 
 
 def test_reach_task_lands_on_reachable_points():

@@ -35,7 +35,8 @@ def numpy_objective(scene, tour, task, inter):
     """Eqs. 5-9 written independently: float64, scipy's B-spline, explicit loops."""
     spl = NdBSpline(
         (knot_vector(scene.grid, scene.degree[0]), knot_vector(scene.grid, scene.degree[1])),
-        z_values(scene), scene.degree,
+        z_values(scene),
+        scene.degree,
     )
     m, r, n = inter.shape
     seq = []
@@ -95,10 +96,18 @@ def test_matches_numpy(configs, name):
     for seed in range(4):
         plan = _random_plan(scene, jax.random.key(seed))
         got = fn(problem, plan)
-        ref = numpy_objective(scene, np.asarray(plan.tour), np.asarray(plan.task_configs, float),
-                              np.asarray(plan.intermediate_configs, float))
-        np.testing.assert_allclose([got.energy, got.cycle_time, got.flatness, got.position_error],
-                                   ref, rtol=2e-4, atol=2e-5)
+        ref = numpy_objective(
+            scene,
+            np.asarray(plan.tour),
+            np.asarray(plan.task_configs, float),
+            np.asarray(plan.intermediate_configs, float),
+        )
+        np.testing.assert_allclose(
+            [got.energy, got.cycle_time, got.flatness, got.position_error],
+            ref,
+            rtol=2e-4,
+            atol=2e-5,
+        )
 
 
 def test_cycle_time_hand_worked():
@@ -114,14 +123,16 @@ def test_cycle_time_hand_worked():
 
 
 def test_continuous_takes_shorter_way():
-    scene = parse_scene(FREE.replace("joint_velocity = [0.5, 1.0]",
-                                     "joint_velocity = 1.0\ncontinuous = true"))
+    scene = parse_scene(
+        FREE.replace("joint_velocity = [0.5, 1.0]", "joint_velocity = 1.0\ncontinuous = true")
+    )
     problem = make_problem(scene)
     task = jnp.array([[0.1, 0.0], [6.2, 0.0], [0.1, 0.0]])
     plan = Plan(jnp.array([0, 1, 2], jnp.int32), task, jnp.broadcast_to(task[:, None], (3, 1, 2)))
     # 0.1 -> 6.2 the short way is 2 pi - 6.1 = 0.1832; twice across, the rest zero
-    assert float(objective.cycle_time(problem, plan)) == pytest.approx(2 * (2 * np.pi - 6.1),
-                                                                      abs=1e-4)
+    assert float(objective.cycle_time(problem, plan)) == pytest.approx(
+        2 * (2 * np.pi - 6.1), abs=1e-4
+    )
     limited = make_problem(parse_scene(FREE.replace("[0.5, 1.0]", "1.0")))
     assert float(objective.cycle_time(limited, plan)) == pytest.approx(2 * 6.1, abs=1e-4)
 

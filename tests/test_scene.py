@@ -53,22 +53,43 @@ DEFECTS = [
     (_sub("size = 20.0", 'size = "20"'), "workspace.size", "number"),
     (_sub("size = 20.0", "size = -1.0"), "workspace.size", "> 0"),
     (_sub("size = 20.0", "size = nan"), "workspace.size", "finite"),
-    (_sub("link_lengths = [2.5, 2.5, 2.5]", "link_lengths = [2.5, 0.0, 2.5]"),
-     "robot.link_lengths", "> 0"),
-    (_sub("link_lengths = [2.5, 2.5, 2.5]", "link_lengths = [2.5]"), "robot.link_lengths",
-     "at least 2"),
-    (_sub("joint_velocity = 0.6", "joint_velocity = [0.6, 0.6]"), "robot.joint_velocity",
-     "3"),
+    (
+        _sub("link_lengths = [2.5, 2.5, 2.5]", "link_lengths = [2.5, 0.0, 2.5]"),
+        "robot.link_lengths",
+        "> 0",
+    ),
+    (
+        _sub("link_lengths = [2.5, 2.5, 2.5]", "link_lengths = [2.5]"),
+        "robot.link_lengths",
+        "at least 2",
+    ),
+    (_sub("joint_velocity = 0.6", "joint_velocity = [0.6, 0.6]"), "robot.joint_velocity", "3"),
     (_sub("joint_velocity = 0.6", "joint_velocity = 0.0"), "robot.joint_velocity", "> 0"),
-    (_sub("joint_velocity = 0.6", "joint_velocity = 0.6\njoint_limits = [1.0, 1.0]"),
-     "robot.joint_limits", "lo must be < hi"),
-    (_sub("joint_velocity = 0.6", "joint_velocity = 0.6\ncontinuous = 1"), "robot.continuous",
-     "true or false"),
-    (_sub("polygon = [[1.0, 1.0], [3.0, 1.0], [2.0, 3.0]]", "polygon = [[1.0, 1.0], [3.0, 1.0]]"),
-     "obstacle[0].polygon", "at least 3"),
-    (_sub("polygon = [[1.0, 1.0], [3.0, 1.0], [2.0, 3.0]]",
-          "polygon = [[0.5, 0.5], [1.5, 1.5], [1.5, 0.5], [0.5, 1.5]]"),
-     "obstacle[0].polygon", "not simple"),
+    (
+        _sub("joint_velocity = 0.6", "joint_velocity = 0.6\njoint_limits = [1.0, 1.0]"),
+        "robot.joint_limits",
+        "lo must be < hi",
+    ),
+    (
+        _sub("joint_velocity = 0.6", "joint_velocity = 0.6\ncontinuous = 1"),
+        "robot.continuous",
+        "true or false",
+    ),
+    (
+        _sub(
+            "polygon = [[1.0, 1.0], [3.0, 1.0], [2.0, 3.0]]", "polygon = [[1.0, 1.0], [3.0, 1.0]]"
+        ),
+        "obstacle[0].polygon",
+        "at least 3",
+    ),
+    (
+        _sub(
+            "polygon = [[1.0, 1.0], [3.0, 1.0], [2.0, 3.0]]",
+            "polygon = [[0.5, 0.5], [1.5, 1.5], [1.5, 0.5], [0.5, 1.5]]",
+        ),
+        "obstacle[0].polygon",
+        "not simple",
+    ),
     (_sub("point = [4.0, 5.0]", "point = [2.0, 1.5]"), "task[0].point", "inside obstacle[0]"),
     (_sub("point = [4.0, 5.0]", "point = [7.0, 7.0]"), "task[0].point", "reach"),
     (_sub("point = [4.0, 5.0]", "point = [4.0, 5.0]\nsize = 1"), "task[0].size", "unknown"),
@@ -80,8 +101,8 @@ DEFECTS = [
     (VALID + "\n[surface]\ndegree = [0, 2]\n", "surface.degree", ">= 1"),
     (VALID + "\n[surface]\nobstacle_height = 1.5\n", "surface.obstacle_height", "<= 1"),
     (VALID + "\n[ga]\npopulation = 2.5\n", "ga.population", "integer"),
-    (VALID + "\n[ga]\nencoding = \"binary\"\n", "ga.encoding", "one of"),
-    ("name = \"t\"\n[workspace\n", "invalid TOML", ""),
+    (VALID + '\n[ga]\nencoding = "binary"\n', "ga.encoding", "one of"),
+    ('name = "t"\n[workspace\n', "invalid TOML", ""),
 ]
 
 
@@ -98,7 +119,9 @@ def test_defects_raise_one_line_scene_error(text, key, words):
 def test_unknown_key_suggests(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text(VALID + "\n[ga]\npopultion = 10\n")
-    with pytest.raises(SceneError, match=r"s\.toml: ga\.popultion: unknown key \(did you mean 'population'\?\)"):
+    with pytest.raises(
+        SceneError, match=r"s\.toml: ga\.popultion: unknown key \(did you mean 'population'\?\)"
+    ):
         load_scene(f)
 
 

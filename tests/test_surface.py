@@ -5,10 +5,10 @@ import pytest
 from scipy.interpolate import NdBSpline
 
 from jaxbump import surface_height
+from jaxbump.objective import bump_height
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
 from jaxbump.surface import knot_vector, z_values
-from jaxbump.objective import bump_height
 
 DEGREES = [(1, 1), (2, 2), (3, 3), (1, 2), (3, 1), (2, 3)]
 

@@ -2,19 +2,28 @@ import numpy as np
 import pytest
 
 from jaxbump import geometry, load_scene, parse_scene, verify
-from jaxbump.problem import Plan
 from jaxbump.checker import SolutionError, configuration_clearance, forward_kinematics
+from jaxbump.problem import Plan
 
 # Hand-made collision-free configurations reaching each task point of the shipped scenes
 # (found once by sampling the IK manifold and checked here, exactly, against the polygons).
 HAND_MADE = {
     "scene1": [[5.0779, 1.8952, 1.1737], [0.0014, 0.0007, 1.1572], [1.3773, 6.279, 5.1506]],
-    "scene2": [[6.2782, 5.9919, 0.6453, 1.5225], [1.2783, 1.2154, 4.3357, 0.0],
-               [3.4474, 3.9946, 0.5358, 0.0], [2.3071, 6.0996, 1.7683, 5.0213]],
-    "scene3": [[5.3228, 6.2015, 1.6465, 0.1917], [6.1768, 1.8757, 4.1012, 1.2263],
-               [5.9996, 2.0787, 5.6209, 0.3998], [2.9496, 5.3518, 5.4175, 6.0477],
-               [3.7516, 4.3956, 6.1139, 0.4797], [4.3365, 4.447, 6.1986, 0.2388],
-               [2.9309, 5.6845, 2.0663, 5.9239]],
+    "scene2": [
+        [6.2782, 5.9919, 0.6453, 1.5225],
+        [1.2783, 1.2154, 4.3357, 0.0],
+        [3.4474, 3.9946, 0.5358, 0.0],
+        [2.3071, 6.0996, 1.7683, 5.0213],
+    ],
+    "scene3": [
+        [5.3228, 6.2015, 1.6465, 0.1917],
+        [6.1768, 1.8757, 4.1012, 1.2263],
+        [5.9996, 2.0787, 5.6209, 0.3998],
+        [2.9496, 5.3518, 5.4175, 6.0477],
+        [3.7516, 4.3956, 6.1139, 0.4797],
+        [4.3365, 4.447, 6.1986, 0.2388],
+        [2.9309, 5.6845, 2.0663, 5.9239],
+    ],
 }
 
 SCENE = """
@@ -43,8 +52,9 @@ def test_geometry_basics():
     assert not geometry.point_in_polygon([1.5, 0.5], sq)
     assert geometry.signed_polygon_distance([0.5, 0.25], sq) == pytest.approx(-0.25)
     assert geometry.segment_segment_distance([2, 0], [2, 1], [1, 0], [1, 1]) == pytest.approx(1)
-    assert geometry.segments_intersect(np.array([0, 0.]), np.array([1, 1.]),
-                                       np.array([0, 1.]), np.array([1, 0.]))
+    assert geometry.segments_intersect(
+        np.array([0, 0.0]), np.array([1, 1.0]), np.array([0, 1.0]), np.array([1, 0.0])
+    )
     assert geometry.polygon_self_intersection([[0, 0], [1, 1], [1, 0], [0, 1]]) is not None
     assert geometry.polygon_self_intersection(sq) is None
 
@@ -53,7 +63,9 @@ def test_catches_a_link_swept_through_a_thin_obstacle():
     # Two configurations 0.3 rad above and below the x-axis, both well clear of the thin block
     # on it; with continuous joints the move between them takes the short way, across the
     # x-axis, and sweeps link 1 through the block. Only a check of the motion can see that.
-    scene = parse_scene(SCENE.replace("joint_velocity = 1.0", "joint_velocity = 1.0\ncontinuous = true"))
+    scene = parse_scene(
+        SCENE.replace("joint_velocity = 1.0", "joint_velocity = 1.0\ncontinuous = true")
+    )
     task = np.array([[0.3, 0.0], [2 * np.pi - 0.3, 0.0]])
     assert np.all(configuration_clearance(scene, task) > 0.4)
     check = verify(scene, Plan(np.array([0, 1]), task, np.zeros((2, 0, 2))))
@@ -66,23 +78,16 @@ def test_catches_a_link_swept_through_a_thin_obstacle():
 
 
 def test_clear_motion_reports_true_clearance():
-    scene = parse_scene(SCENE)
-    # swing from up to down through the left side (theta_0 from pi/2 to 3 pi/2): clear of the
-    # block at x >= 2. Nearest approach: the wall? No: the arm reaches 3, walls are 5 away.
+    # Swing from straight up to straight down through the left (theta_0: pi/2 -> pi -> 3 pi/2
+    # and back): the block lies at x >= 2, the walls 5 from the base and the arm reaches 3, so
+    # the nearest approach is the arm pointing up or down, 2 from the block's inner edge.
+    scene = parse_scene(SCENE.replace("intermediate = 0", "intermediate = 1"))
     task = np.array([[np.pi / 2, 0.0], [3 * np.pi / 2, 0.0]])
-    inter = np.zeros((2, 1, 2))
-    inter[0, 0] = [np.pi, 0.0]
-    inter[1, 0] = [np.pi, 0.0]
-    scene0 = parse_scene(SCENE.replace("intermediate = 0", "intermediate = 1"))
-    check = verify(scene0, Plan(np.array([0, 1]), task, inter))
+    inter = np.full((2, 1, 2), 0.0)
+    inter[:, 0, 0] = np.pi
+    check = verify(scene, Plan(np.array([0, 1]), task, inter))
     assert check.collision_free
-    # closest point: the arm's tip circle (radius 3) vs the block's corner at (2, +-0.1) is on
-    # the far side; the closest is the wall at distance 5 - 3 = 2, or the block at x = 2 from
-    # the arm pointing up/down (distance 2 from the block's edge, exactly 2 - 0 = 2 at theta=pi/2)
-    assert check.min_clearance == pytest.approx(
-        min(2.0, np.hypot(2.0, 0.1) - 0.0), abs=1e-2
-    )
-    assert scene is not None
+    assert check.min_clearance == pytest.approx(2.0, abs=1e-2)
 
 
 def test_hand_made_configurations(configs):
@@ -96,8 +101,10 @@ def test_hand_made_configurations(configs):
 def test_malformed_solutions_raise():
     scene = parse_scene(SCENE)
     with pytest.raises(SolutionError, match="permutation|exactly once"):
-        verify(scene, {"tour": [1, 1], "task_configs": [[0, 0], [0, 0]],
-                       "intermediate_configs": [[], []]})
+        verify(
+            scene,
+            {"tour": [1, 1], "task_configs": [[0, 0], [0, 0]], "intermediate_configs": [[], []]},
+        )
     with pytest.raises(SolutionError, match="task_configs"):
         verify(scene, {"tour": [1, 2], "task_configs": [[0, 0]], "intermediate_configs": [[], []]})
     with pytest.raises(SolutionError, match="missing"):
@@ -105,7 +112,9 @@ def test_malformed_solutions_raise():
 
 
 def test_capsule_width_counts():
-    scene = parse_scene(SCENE.replace("joint_velocity = 1.0", "joint_velocity = 1.0\nlink_width = 0.6"))
+    scene = parse_scene(
+        SCENE.replace("joint_velocity = 1.0", "joint_velocity = 1.0\nlink_width = 0.6")
+    )
     task = np.array([[np.pi / 2, 0.0], [3 * np.pi / 2, 0.0]])
     thin = parse_scene(SCENE)
     assert configuration_clearance(thin, task[:1])[0] == pytest.approx(2.0, abs=1e-9)
