@@ -43,7 +43,7 @@ PRESETS = {
         "crossover": "blocks",
         "elitism": 2,
         "repair": "ik",
-        "motion_samples": 8,
+        "motion_samples": 16,
         "mutation_sigma": 0.3,
     },
 }
@@ -78,7 +78,7 @@ class GAConfig(NamedTuple):
     crossover: str = "blocks"
     elitism: int = 2
     repair: bool = True
-    motion_samples: int = 8
+    motion_samples: int = 16
 
 
 class GAParams(NamedTuple):

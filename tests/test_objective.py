@@ -162,3 +162,17 @@ def test_jit_equals_eager_and_vmap_equals_loop(configs):
     batched = jax.jit(jax.vmap(objective.energy, in_axes=(None, 0)))(problem, batch)
     loop = jnp.stack([objective.energy(problem, p) for p in plans])
     np.testing.assert_allclose(batched, loop, rtol=1e-6)
+
+
+def test_motion_flatness_sees_a_sweep_between_configurations():
+    # A block on the +x axis, both configurations clear of it; with continuous joints the move
+    # from theta_0 = 0.6 to 2 pi - 0.6 takes the short way across theta_0 = 0, through the block.
+    # Eq. 5 sees no bump; the search's motion term does.
+    text = FREE.replace("joint_velocity = [0.5, 1.0]", "joint_velocity = 1.0\ncontinuous = true")
+    text += "\n[[obstacle]]\npolygon = [[1.2, -0.3], [1.8, -0.3], [1.8, 0.3], [1.2, 0.3]]\n"
+    problem = make_problem(parse_scene(text.replace("intermediate = 1", "intermediate = 0")))
+    task = jnp.array([[0.6, 0.0], [2 * np.pi - 0.6, 0.0], [np.pi, 0.0]])
+    plan = Plan(jnp.array([0, 1, 2], jnp.int32), task, jnp.zeros((3, 0, 2)))
+    assert float(objective.flatness(problem, plan)) == 0.0
+    assert float(objective.motion_flatness(problem, plan, 8)) > 0.01
+    assert float(objective.motion_flatness(problem, plan, 0)) == 0.0
