@@ -1,6 +1,7 @@
 """Solve the shipped scenes over seeds and print one line per solve plus a summary table.
 
     python benchmarks/scenes.py [--seeds 0-4] [--scenes configs/scene1.toml ...] [--out DIR]
+                                [--preset paper] [--set encoding=paper ...]
 
 Every figure is from the Result (exact checker for collision_free / max_position_error).
 """
@@ -31,12 +32,29 @@ def main():
     )
     parser.add_argument("--out", default=None, help="write each result.json here")
     parser.add_argument("--preset", default=None)
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a [ga] key, e.g. --set encoding=paper (ints and floats are parsed)",
+    )
     args = parser.parse_args()
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        for cast in (int, float):
+            try:
+                value = cast(value)
+                break
+            except ValueError:
+                pass
+        overrides[key] = value
     rows = []
     for path in args.scenes:
         scene = load_scene(path)
         for seed in args.seeds:
-            r = solve(scene, seed=seed, preset=args.preset).result
+            r = solve(scene, seed=seed, preset=args.preset, **overrides).result
             ok = r.collision_free and r.max_position_error < 0.01 * scene.size
             row = dict(
                 scene=scene.name,
