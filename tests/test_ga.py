@@ -137,3 +137,20 @@ def test_solve_small_end_to_end(scene1):
     assert r.max_position_error < 0.01 * scene1.size
     assert r.evaluations == 60 * (r.generations + 2)
     assert len(sol.history.best_energy) == r.generations
+
+
+def test_a_sweep_over_rates_is_a_vmap(scene1):
+    problem, config, _ = _setup(scene1)
+    state = ga.init_jit(jax.random.key(5), problem, config)
+    rates = [(0.2, 0.01), (0.9, 0.3)]
+    stacked = ga.GAParams(
+        crossover_rate=jnp.array([r[0] for r in rates], jnp.float32),
+        mutation_rate=jnp.array([r[1] for r in rates], jnp.float32),
+        mutation_sigma=jnp.full(2, 0.3, jnp.float32),
+        horizon=jnp.full(2, 50.0, jnp.float32),
+    )
+    swept = jax.jit(jax.vmap(lambda p: ga.step(state, problem, p, config)[0].energy))(stacked)
+    for i, (cx, mu) in enumerate(rates):
+        one = ga.step(state, problem, ga.make_params(cx, mu, 0.3, 50), config)[0].energy
+        np.testing.assert_allclose(swept[i], one, rtol=1e-5)
+    assert not np.allclose(swept[0], swept[1])  # the rates really differ in effect
