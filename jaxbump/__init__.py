@@ -6,6 +6,7 @@ surface, the arm as a polyline on it, and a GA over tour and configurations, all
 
 from jaxbump.checker import Verification, verify
 from jaxbump.chromosome import Chromosome
+from jaxbump.export import Trajectory, trajectory
 from jaxbump.ga import GAConfig, GAParams, GAState
 from jaxbump.objective import Terms, cycle_time, energy, flatness, position_error, terms
 from jaxbump.problem import Plan, Problem, make_problem
@@ -26,6 +27,7 @@ __all__ = [
     "Scene",
     "SceneError",
     "Terms",
+    "Trajectory",
     "Verification",
     "cycle_time",
     "energy",
@@ -38,5 +40,6 @@ __all__ = [
     "solve",
     "surface_height",
     "terms",
+    "trajectory",
     "verify",
 ]

@@ -1,4 +1,4 @@
-"""The command line: jaxbump solve | verify | show."""
+"""The command line: jaxbump solve | verify | export | show."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ import sys
 from pathlib import Path
 
 from jaxbump.checker import SolutionError
-from jaxbump.result import ResultError, load_result
+from jaxbump.result import ResultError, load_result, write_atomic
 from jaxbump.scene import SceneError, load_scene
 
 
 def _solve(args) -> int:
-    from jaxbump import plot
+    from jaxbump import export, plot
     from jaxbump.solve import solve
 
     scene = load_scene(args.scene)
@@ -28,6 +28,7 @@ def _solve(args) -> int:
     )
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
+    write_atomic(out / "trajectory.csv", export.to_csv(export.trajectory(scene, sol.result)))
     import matplotlib.pyplot as plt
 
     for name, fig in (
@@ -44,7 +45,7 @@ def _solve(args) -> int:
         f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}"
     )
     print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
-    print(f"  wrote {out / 'result.json'}, {out / 'convergence.png'}, {out / 'tour.png'}")
+    print(f"  wrote result.json, convergence.png, tour.png, trajectory.csv in {out}")
     return 0
 
 
@@ -67,6 +68,26 @@ def _verify(args) -> int:
         print(f"samples checked: {check.num_samples}")
     ok = check.collision_free and not check.joint_limit_violations
     return 0 if ok else 1
+
+
+class ExportError(ValueError):
+    """A bad export option (rate or dwell)."""
+
+
+def _export(args) -> int:
+    from jaxbump import export
+
+    scene = load_scene(args.scene)
+    result = load_result(args.result)
+    if args.rate is not None and not args.rate > 0:
+        raise ExportError("--rate must be > 0")
+    if not args.dwell >= 0:
+        raise ExportError("--dwell must be >= 0")
+    traj = export.trajectory(scene, result, dwell=args.dwell, rate=args.rate)
+    text = export.to_json(traj) + "\n" if args.format == "json" else export.to_csv(traj)
+    write_atomic(args.out, text)
+    print(f"wrote {args.out}: {len(traj.time)} points over {traj.duration:.4f} s")
+    return 0
 
 
 def _show(args) -> int:
@@ -94,6 +115,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result")
     p.add_argument("--json", action="store_true", help="print the check as one JSON object")
     p.set_defaults(func=_verify)
+    p = sub.add_parser("export", help="write the cycle as a joint trajectory (JSON or CSV)")
+    p.add_argument("scene")
+    p.add_argument("result")
+    p.add_argument(
+        "--format",
+        choices=("json", "csv"),
+        default="json",
+        help="json: ROS JointTrajectory layout; csv: t,joint_1..n,x_tip,y_tip,task",
+    )
+    p.add_argument("--out", required=True, help="output file")
+    p.add_argument("--rate", type=float, help="resample at this rate (Hz)")
+    p.add_argument("--dwell", type=float, default=0.0, help="seconds to stop at each task point")
+    p.set_defaults(func=_export)
     p = sub.add_parser("show", help="load a scene and print a summary")
     p.add_argument("scene")
     p.set_defaults(func=_show)
@@ -111,7 +145,7 @@ def main(argv=None) -> int:
             return 2
     try:
         return args.func(args)
-    except (SceneError, ResultError, SolutionError) as err:
+    except (SceneError, ResultError, SolutionError, ExportError) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

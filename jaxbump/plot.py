@@ -83,3 +83,34 @@ def convergence(history, ax=None):
     ax.legend()
     ax.grid(alpha=0.3)
     return fig
+
+
+def joints(scene, result, *, dwell: float = 0.0):
+    """Joint angles and velocities against time over one cycle, task points marked."""
+    from jaxbump.export import trajectory
+
+    traj = trajectory(scene, result, dwell=dwell)
+    fig, (ax_q, ax_v) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for j in range(traj.positions.shape[1]):
+        ax_q.plot(traj.time, traj.positions[:, j], label=f"joint {j + 1}")
+        # velocities are constant over each move: draw them as steps
+        ax_v.step(traj.time, traj.velocities[:, j], where="post", label=f"joint {j + 1}")
+    for v in np.unique(scene.joint_velocity):  # the velocity limits
+        ax_v.axhline(v, color="0.8", lw=0.8)
+        ax_v.axhline(-v, color="0.8", lw=0.8)
+    top = ax_q.get_ylim()[1]
+    for t, task in zip(traj.time, traj.task, strict=True):
+        if task:
+            for ax in (ax_q, ax_v):
+                ax.axvline(t, color="0.6", ls=":", lw=1)
+            ax_q.annotate(
+                str(task), (t, top), xytext=(2, -12), textcoords="offset points", fontsize=9
+            )
+    ax_q.set_ylabel("angle (rad)")
+    ax_v.set_ylabel("velocity (rad/s)")
+    ax_v.set_xlabel("time (s)")
+    ax_q.set_title(f"{scene.name}: joint motion over one cycle ({traj.duration:.3f} s)")
+    ax_q.legend(loc="upper right", fontsize=8)
+    ax_q.grid(alpha=0.3)
+    ax_v.grid(alpha=0.3)
+    return fig
