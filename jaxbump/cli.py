@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -151,6 +152,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("jaxbump: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # an internal error: one line, exit 1 (JAXBUMP_DEBUG=1: traceback)
+        if os.environ.get("JAXBUMP_DEBUG"):
+            raise
+        print(f"jaxbump: internal error: {type(err).__name__}: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

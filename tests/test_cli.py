@@ -68,3 +68,13 @@ def test_bad_result_exits_2(configs, tmp_path):
     assert main(["verify", str(configs / "scene1.toml"), str(res)]) == 2
     res.write_text(json.dumps({"scene": "x"}))
     assert main(["verify", str(configs / "scene1.toml"), str(res)]) == 2
+
+
+def test_every_subcommand_has_help(capsys):
+    import pytest
+
+    for cmd in ("solve", "verify", "export", "show"):
+        with pytest.raises(SystemExit) as info:
+            main([cmd, "--help"])
+        assert info.value.code == 0
+        assert "usage: jaxbump " + cmd in capsys.readouterr().out
