@@ -22,6 +22,9 @@ import jax.numpy as jnp
 from jaxbump import kinematics
 from jaxbump.problem import Plan, Problem
 
+# reach_task's tolerance (unit-square lengths): a tip this close to its task point is on it.
+REACH_TOLERANCE = 1e-6
+
 ENCODINGS = ("paper", "keyed")
 
 
@@ -91,6 +94,49 @@ def repair(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
         problem.joint_hi,
     )
     return chrom._replace(task=chrom.task.at[slots].set(fixed))
+
+
+def repair_population(
+    problem: Problem, population: Chromosome, encoding: str, chunk: int = 0
+) -> Chromosome:
+    """`repair` of every individual of a population (leading axis P), equal to
+    jax.vmap(repair) but cheaper.
+
+    The analytic two-link solve (reach_task's first try) is done for all P M task
+    configurations; the iterative fallbacks only for those it leaves off target, gathered to
+    the front and done `chunk` at a time in a while_loop (default: P M / 16, at least 64). In a
+    GA generation only a few per cent need them (mutated proximal joints), so this costs a
+    fraction of the vmapped version, which runs FABRIK twice on every configuration.
+    """
+    pop_size, m = population.tour.shape
+    slots = jax.vmap(task_genes_by_tour_position, in_axes=(0, None))(population, encoding)
+    theta = jnp.take_along_axis(population.task, slots[..., None], axis=1).reshape(pop_size * m, -1)
+    targets = problem.tasks[population.tour].reshape(pop_size * m, 2)
+    args = (problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi)
+    start = jnp.clip(
+        kinematics.wrap_angle(theta, problem.joint_lo), problem.joint_lo, problem.joint_hi
+    )
+    first = jax.vmap(kinematics.solve_last_two, in_axes=(0, 0) + (None,) * 4)(start, targets, *args)
+    tips = kinematics.tip(first, problem.link_lengths, problem.base)
+    need = jnp.linalg.norm(tips - targets, axis=-1) > REACH_TOLERANCE
+    total = pop_size * m
+    size = min(total, chunk or max(64, total // 16))
+    order = jnp.argsort(~need, stable=True)  # the ones that need the fallbacks first
+    count = jnp.sum(need)
+    reach = jax.vmap(kinematics.reach_task, in_axes=(0, 0) + (None,) * 4)
+
+    def body(carry):
+        i, out = carry
+        idx = jax.lax.dynamic_slice(jnp.pad(order, (0, size)), (i * size,), (size,))
+        valid = (i * size + jnp.arange(size)) < count
+        fixed = reach(theta[idx], targets[idx], *args)
+        idx = jnp.where(valid, idx, total)  # out of bounds: dropped
+        return i + 1, out.at[idx].set(fixed, mode="drop")
+
+    _, fixed = jax.lax.while_loop(lambda c: c[0] * size < count, body, (jnp.int32(0), first))
+    fixed = fixed.reshape(pop_size, m, -1)
+    rows = jnp.arange(pop_size)[:, None]
+    return population._replace(task=population.task.at[rows, slots].set(fixed))
 
 
 def random_chromosome(key, problem: Problem, num_intermediate: int, encoding: str) -> Chromosome:

@@ -12,6 +12,7 @@ progress and test termination.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -148,8 +149,23 @@ def search_energy(problem: Problem, chrom: Chromosome, config: GAConfig) -> jax.
     return jnp.where(jnp.isnan(e), jnp.inf, e)
 
 
+# Individuals evaluated per batch: the population is evaluated as lax.map over batches of
+# this many, each batch vmapped, so the intermediate arrays of one batch stay in cache and
+# memory stays bounded for large populations (benchmarks/README.md: 1.3-1.5x at P = 10^4).
+EVAL_BATCH = 1024
+
+
+def evaluate_population(problem: Problem, population: Chromosome, config: GAConfig):
+    """(P,) search energies of a population: a lax.map over batches of EVAL_BATCH, vmapped."""
+    size = population.tour.shape[0]
+    energy = partial(search_energy, problem, config=config)
+    if size <= EVAL_BATCH:
+        return jax.vmap(energy)(population)
+    return jax.lax.map(energy, population, batch_size=EVAL_BATCH)
+
+
 def _evaluate(problem, population, config):
-    energy = jax.vmap(search_energy, in_axes=(None, 0, None))(problem, population, config)
+    energy = evaluate_population(problem, population, config)
     fitness = jnp.where(jnp.isfinite(energy) & (energy > 0), 1.0 / energy, 0.0)
     return energy, fitness
 
@@ -171,9 +187,7 @@ def init(key, problem: Problem, config: GAConfig, seeds: Chromosome | None = Non
         keys, problem, config.num_intermediate, config.encoding
     )
     if config.repair:
-        population = jax.vmap(chrom_lib.repair, in_axes=(None, 0, None))(
-            problem, population, config.encoding
-        )
+        population = chrom_lib.repair_population(problem, population, config.encoding)
     if seeds is not None:
         k = seeds.tour.shape[0]
         population = jax.tree_util.tree_map(lambda p, s: p.at[:k].set(s), population, seeds)
@@ -265,9 +279,7 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         config.mutation == "gaussian",
     )
     if config.repair:
-        children = jax.vmap(chrom_lib.repair, in_axes=(None, 0, None))(
-            problem, children, config.encoding
-        )
+        children = chrom_lib.repair_population(problem, children, config.encoding)
     energy, fitness = _evaluate(problem, children, config)
     if config.elitism:
         k = config.elitism

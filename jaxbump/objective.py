@@ -72,7 +72,11 @@ def config_flatness(problem: Problem, configs) -> jax.Array:
     """
     joints = kinematics.forward_kinematics(configs, problem.link_lengths, problem.base)
     points = kinematics.link_points(joints, problem.link_t)  # (..., n, L, 2)
-    return jnp.mean(bump_height(problem, points), axis=(-2, -1))
+    heights = bump_height(problem, points)
+    heights = heights.reshape(heights.shape[:-2] + (-1,))
+    # The mean as a dot product: XLA on the CPU would fuse the surface's gathers into a sum
+    # reduction and run several times slower (benchmarks/README.md).
+    return heights @ jnp.full(heights.shape[-1:], 1.0 / heights.shape[-1], heights.dtype)
 
 
 def flatness(problem: Problem, plan: Plan) -> jax.Array:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.special
 
 
 def roulette_selection(key, fitness, num: int) -> jax.Array:
@@ -78,8 +79,15 @@ def random_reset(key, genes, lo, hi) -> jax.Array:
 
 
 def gaussian_mutation(key, genes, rate, sigma, lo, hi) -> jax.Array:
-    """Add N(0, sigma^2) to each gene independently with probability `rate`; clip to [lo, hi]."""
-    key_which, key_step = jax.random.split(key)
-    which = jax.random.uniform(key_which, genes.shape) < rate
-    step = sigma * jax.random.normal(key_step, genes.shape, genes.dtype)
+    """Add N(0, sigma^2) to each gene independently with probability `rate`; clip to [lo, hi].
+
+    One uniform draw per gene decides both: a gene mutates when u < rate, and then u / rate is
+    uniform on [0, 1) and independent of that event, so its normal step is sigma * ndtri(u /
+    rate) (inverse CDF). Half the random numbers of drawing the event and the step apart, which
+    is most of the cost of a generation's variation on the CPU.
+    """
+    u = jax.random.uniform(key, genes.shape, genes.dtype)
+    which = u < rate
+    q = jnp.clip(u / jnp.maximum(rate, 1e-30), 1e-7, 1.0 - 1e-7)
+    step = sigma * jax.scipy.special.ndtri(q)
     return jnp.clip(jnp.where(which, genes + step, genes), lo, hi)

@@ -7,7 +7,7 @@ heights z_ij, with clamped (open) uniform knot vectors: p + 1 zeros, the interio
 Evaluation avoids Cox-de Boor at run time: on a uniform knot vector every span's p + 1 non-zero
 basis functions are fixed polynomials of the local coordinate t = u S - span in [0, 1]. They are
 tabulated once, in float64, as a (S, p + 1, p + 1) coefficient table; evaluating is a span index,
-p Horner steps and (p + 1)(q + 1) gathers. The span index is clamped rather than nudged by an
+p Horner steps and three row gathers. The span index is clamped rather than nudged by an
 epsilon: in float32, u = 1 scaled by S is exactly S, which belongs to the last span.
 """
 
@@ -71,36 +71,51 @@ def basis_table(num_ctrl: int, degree: int) -> np.ndarray:
 def _basis(table: jax.Array, x: jax.Array) -> tuple[jax.Array, list[jax.Array]]:
     """Span index (...,) int32 and the degree + 1 basis values (each (...,)) at x in [0, 1].
 
-    Written as scalar gathers from the flattened table and explicit Horner steps: on the CPU
-    this is about 10x faster than gathering (..., p+1, p+1) blocks and contracting them.
+    One row gather per point (the span's (p + 1)^2 coefficients, contiguous) and explicit
+    Horner steps on its columns. Measured on the CPU (benchmarks/README): gathering rows is
+    faster than (p + 1)^2 scalar gathers, and much faster than contracting gathered blocks with
+    an einsum.
     """
     spans, width = table.shape[0], table.shape[-1]
     scaled = jnp.clip(x, 0.0, 1.0) * spans
     span = jnp.clip(jnp.floor(scaled).astype(jnp.int32), 0, spans - 1)
     t = scaled - span.astype(scaled.dtype)
-    flat = table.reshape(-1)
+    rows = jnp.take(table.reshape(spans, width * width), span, axis=0, mode="clip")
     values = []
     for k in range(width):  # basis function span + k
-        row = span * (width * width) + k * width
-        value = jnp.take(flat, row + width - 1, mode="clip")
+        value = rows[..., k * width + width - 1]
         for m in range(width - 2, -1, -1):
-            value = value * t + jnp.take(flat, row + m, mode="clip")
+            value = value * t + rows[..., k * width + m]
         values.append(value)
     return span, values
 
 
+def patches(control: jax.Array, p: int, q: int) -> jax.Array:
+    """(S_u S_v, (p + 1)(q + 1)): row su * S_v + sv holds the control heights that act on
+    the span (su, sv), contiguous, so evaluation gathers one row per point."""
+    su, sv = control.shape[0] - p, control.shape[1] - q
+    blocks = [control[a : a + su, b : b + sv] for a in range(p + 1) for b in range(q + 1)]
+    return jnp.stack(blocks, axis=-1).reshape(su * sv, (p + 1) * (q + 1))
+
+
 def evaluate(control: jax.Array, table_u: jax.Array, table_v: jax.Array, u, v) -> jax.Array:
-    """S_z at (u, v) (any equal shapes, clamped to [0, 1]) from precomputed basis tables."""
+    """S_z at (u, v) (any equal shapes, clamped to [0, 1]) from precomputed basis tables.
+
+    The sum over the (p + 1)(q + 1) control heights is written out term by term. Reduce the
+    result with a dot product (as objective.py does), not jnp.sum: on the CPU, XLA fuses these
+    gathers into a sum reduction and the whole becomes several times slower.
+    """
+    p, q = table_u.shape[-1] - 1, table_v.shape[-1] - 1
     span_u, bu = _basis(table_u, u)
     span_v, bv = _basis(table_v, v)
-    cols = control.shape[1]
-    flat = control.reshape(-1)
-    corner = span_u * cols + span_v
+    cells = jnp.take(
+        patches(control, p, q), span_u * table_v.shape[0] + span_v, axis=0, mode="clip"
+    )
     height = 0.0
     for a, bu_a in enumerate(bu):
         row = 0.0
         for b, bv_b in enumerate(bv):
-            row = row + bv_b * jnp.take(flat, corner + (a * cols + b), mode="clip")
+            row = row + bv_b * cells[..., a * (q + 1) + b]
         height = height + bu_a * row
     return height
 

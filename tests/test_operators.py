@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,3 +98,16 @@ def test_one_point_and_reset_and_gaussian():
     g = operators.gaussian_mutation(jax.random.key(4), jnp.full(1000, 2.5), 0.1, 0.2, lo[0], hi[0])
     moved = np.asarray(g) != 2.5
     assert 50 < moved.sum() < 150 and np.all((np.asarray(g) >= 2) & (np.asarray(g) <= 3))
+
+
+@pytest.mark.parametrize("rate", [0.05, 0.5, 1.0])
+def test_gaussian_mutation_steps_are_normal(rate):
+    """The one-draw scheme: the share of mutated genes is `rate` and their steps are N(0, sigma)
+    (Kolmogorov-Smirnov against scipy's normal)."""
+    from scipy import stats
+
+    n, sigma = 200_000, 0.3
+    g = np.asarray(operators.gaussian_mutation(jax.random.key(7), jnp.zeros(n), rate, sigma, -9, 9))
+    moved = g != 0
+    assert abs(moved.mean() - rate) < 4 * np.sqrt(rate * (1 - rate) / n) + 1e-9
+    assert stats.kstest(g[moved], "norm", args=(0, sigma)).pvalue > 1e-3
