@@ -1,4 +1,4 @@
-"""The command line: jaxbump solve | verify | export | show."""
+"""The command line: jaxbump solve | verify | export | show | bench."""
 
 from __future__ import annotations
 
@@ -96,6 +96,46 @@ def _show(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from jaxbump.bench import bench
+
+    scene = load_scene(args.scene)
+    changes = {k: getattr(args, k) for k in ("intermediate", "link_samples")}
+    scene = scene.replace(**{k: v for k, v in changes.items() if v is not None})
+    figures = bench(
+        scene,
+        population=args.population or 10_000,
+        generations=args.generations or 10,
+        repeats=args.repeats,
+        preset=args.preset,
+        motion_samples=args.motion_samples,
+        numpy_peer=not args.no_numpy,
+    )
+    f = figures
+    print(
+        f"scene {f['scene']}: population {f['population']}, preset {f['preset']}, "
+        f"motion_samples {f['motion_samples']}, {f['points_per_evaluation']} surface points "
+        f"per evaluation, {f['devices']} {f['platform']} device(s)"
+    )
+    print(f"  compile          {f['compile_s']:.2f} s (init, generation chunk, objective)")
+    print(f"  objective        {f['evaluations_per_s']:,.0f} evaluations/s")
+    print(
+        f"  generations      {f['generations_per_s']:.3g} generations/s, "
+        f"{f['individuals_per_s']:,.0f} individuals/s"
+    )
+    if f["numpy_evaluations_per_s"] is not None:
+        print(
+            f"  numpy peer       {f['numpy_evaluations_per_s']:,.0f} evaluations/s "
+            f"(jax {f['speedup_vs_numpy']:.1f}x)"
+        )
+    else:
+        print("  numpy peer       not run (--no-numpy, or benchmarks/ is not beside the package)")
+    print(f"  peak RSS         {f['peak_rss_mb']:.0f} MiB; medians of {f['repeats']} repeats")
+    if args.json:
+        print(json.dumps(f))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxbump",
@@ -129,6 +169,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, help="resample at this rate (Hz)")
     p.add_argument("--dwell", type=float, default=0.0, help="seconds to stop at each task point")
     p.set_defaults(func=_export)
+    p = sub.add_parser("bench", help="time the compiled objective and generations (and NumPy)")
+    p.add_argument("scene")
+    p.add_argument("--population", type=int, help="population size (default 10000)")
+    p.add_argument("--generations", type=int, help="generations per timed block (default 10)")
+    p.add_argument("--repeats", type=int, default=5, help="timed repeats; medians are reported")
+    p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
+    p.add_argument("--motion-samples", type=int, help="override the preset's motion samples")
+    p.add_argument("--intermediate", type=int, help="override the scene's r")
+    p.add_argument("--link-samples", type=int, help="override the scene's link samples")
+    p.add_argument("--no-numpy", action="store_true", help="skip the NumPy peer")
+    p.add_argument("--json", action="store_true", help="also print one JSON object, last line")
+    p.set_defaults(func=_bench)
     p = sub.add_parser("show", help="load a scene and print a summary")
     p.add_argument("scene")
     p.set_defaults(func=_show)
@@ -137,12 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    for name in ("population", "generations"):
+    minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
+    minimum.update({"link_samples": 1, "motion_samples": 0})
+    for name, least in minimum.items():
         value = getattr(args, name, None)
-        if value is not None and value < (2 if name == "population" else 1):
-            print(
-                f"jaxbump: --{name} must be >= {2 if name == 'population' else 1}", file=sys.stderr
-            )
+        if value is not None and value < least:
+            flag = name.replace("_", "-")
+            print(f"jaxbump: --{flag} must be >= {least}", file=sys.stderr)
             return 2
     try:
         return args.func(args)

@@ -156,12 +156,22 @@ EVAL_BATCH = 1024
 
 
 def evaluate_population(problem: Problem, population: Chromosome, config: GAConfig):
-    """(P,) search energies of a population: a lax.map over batches of EVAL_BATCH, vmapped."""
+    """(P,) search energies of a population: a lax.map over equal batches of at most
+    EVAL_BATCH individuals, each batch vmapped (the last batch padded with copies of the last
+    individual, so the objective is compiled once, not once more for a remainder)."""
     size = population.tour.shape[0]
-    energy = partial(search_energy, problem, config=config)
+    energy = jax.vmap(partial(search_energy, problem, config=config))
     if size <= EVAL_BATCH:
-        return jax.vmap(energy)(population)
-    return jax.lax.map(energy, population, batch_size=EVAL_BATCH)
+        return energy(population)
+    num = -(-size // EVAL_BATCH)
+    batch = -(-size // num)
+
+    def split(x):
+        x = jnp.pad(x, [(0, num * batch - size)] + [(0, 0)] * (x.ndim - 1), mode="edge")
+        return x.reshape((num, batch) + x.shape[1:])
+
+    batched = jax.tree_util.tree_map(split, population)
+    return jax.lax.map(energy, batched).reshape(-1)[:size]
 
 
 def _evaluate(problem, population, config):

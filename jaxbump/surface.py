@@ -7,7 +7,7 @@ heights z_ij, with clamped (open) uniform knot vectors: p + 1 zeros, the interio
 Evaluation avoids Cox-de Boor at run time: on a uniform knot vector every span's p + 1 non-zero
 basis functions are fixed polynomials of the local coordinate t = u S - span in [0, 1]. They are
 tabulated once, in float64, as a (S, p + 1, p + 1) coefficient table; evaluating is a span index,
-p Horner steps and three row gathers. The span index is clamped rather than nudged by an
+p Horner steps and (p + 1)(q + 1) gathers. The span index is clamped rather than nudged by an
 epsilon: in float32, u = 1 scaled by S is exactly S, which belongs to the last span.
 """
 
@@ -68,54 +68,63 @@ def basis_table(num_ctrl: int, degree: int) -> np.ndarray:
     return table
 
 
+# Up to this degree the basis coefficients are picked by selects (see _basis).
+SELECT_MAX_DEGREE = 3
+
+
 def _basis(table: jax.Array, x: jax.Array) -> tuple[jax.Array, list[jax.Array]]:
     """Span index (...,) int32 and the degree + 1 basis values (each (...,)) at x in [0, 1].
 
-    One row gather per point (the span's (p + 1)^2 coefficients, contiguous) and explicit
-    Horner steps on its columns. Measured on the CPU (benchmarks/README): gathering rows is
-    faster than (p + 1)^2 scalar gathers, and much faster than contracting gathered blocks with
-    an einsum.
+    On a clamped uniform knot vector the spans p .. S - p - 1 all carry the same polynomials
+    (the uniform B-spline): only the p spans at each end differ. So, for p <= 3, each
+    coefficient is the interior one replaced by selects at the 2 p boundary spans: elementwise
+    code that XLA vectorizes, no gather at all. Higher degrees gather the span's row of
+    coefficients. Then p Horner steps per basis function. (benchmarks/README.md: the selects and
+    scalar control gathers run at about 2.5x the speed of gathered rows on the CPU.)
     """
     spans, width = table.shape[0], table.shape[-1]
+    p = width - 1
     scaled = jnp.clip(x, 0.0, 1.0) * spans
     span = jnp.clip(jnp.floor(scaled).astype(jnp.int32), 0, spans - 1)
     t = scaled - span.astype(scaled.dtype)
-    rows = jnp.take(table.reshape(spans, width * width), span, axis=0, mode="clip")
+    rows = table.reshape(spans, width * width)
+    if p <= SELECT_MAX_DEGREE and spans >= 2 * p + 1:
+        edges = list(range(p)) + list(range(spans - p, spans))
+        coef = []
+        for c in range(width * width):
+            value = jnp.broadcast_to(rows[p, c], x.shape)
+            for e in edges:
+                value = jnp.where(span == e, rows[e, c], value)
+            coef.append(value)
+    else:
+        gathered = jnp.take(rows, span, axis=0, mode="clip")
+        coef = [gathered[..., c] for c in range(width * width)]
     values = []
     for k in range(width):  # basis function span + k
-        value = rows[..., k * width + width - 1]
+        value = coef[k * width + width - 1]
         for m in range(width - 2, -1, -1):
-            value = value * t + rows[..., k * width + m]
+            value = value * t + coef[k * width + m]
         values.append(value)
     return span, values
-
-
-def patches(control: jax.Array, p: int, q: int) -> jax.Array:
-    """(S_u S_v, (p + 1)(q + 1)): row su * S_v + sv holds the control heights that act on
-    the span (su, sv), contiguous, so evaluation gathers one row per point."""
-    su, sv = control.shape[0] - p, control.shape[1] - q
-    blocks = [control[a : a + su, b : b + sv] for a in range(p + 1) for b in range(q + 1)]
-    return jnp.stack(blocks, axis=-1).reshape(su * sv, (p + 1) * (q + 1))
 
 
 def evaluate(control: jax.Array, table_u: jax.Array, table_v: jax.Array, u, v) -> jax.Array:
     """S_z at (u, v) (any equal shapes, clamped to [0, 1]) from precomputed basis tables.
 
-    The sum over the (p + 1)(q + 1) control heights is written out term by term. Reduce the
-    result with a dot product (as objective.py does), not jnp.sum: on the CPU, XLA fuses these
-    gathers into a sum reduction and the whole becomes several times slower.
+    The sum over the (p + 1)(q + 1) control heights is written out, one scalar gather each.
+    Reduce the result with a dot product (as objective.py does), not jnp.sum: on the CPU, XLA
+    fuses these gathers into a sum reduction and the whole becomes several times slower.
     """
-    p, q = table_u.shape[-1] - 1, table_v.shape[-1] - 1
     span_u, bu = _basis(table_u, u)
     span_v, bv = _basis(table_v, v)
-    cells = jnp.take(
-        patches(control, p, q), span_u * table_v.shape[0] + span_v, axis=0, mode="clip"
-    )
+    cols = control.shape[1]
+    flat = control.reshape(-1)
+    corner = span_u * cols + span_v
     height = 0.0
     for a, bu_a in enumerate(bu):
         row = 0.0
         for b, bv_b in enumerate(bv):
-            row = row + bv_b * cells[..., a * (q + 1) + b]
+            row = row + bv_b * jnp.take(flat, corner + (a * cols + b), mode="clip")
         height = height + bu_a * row
     return height
 

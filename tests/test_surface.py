@@ -8,7 +8,7 @@ from jaxbump import surface_height
 from jaxbump.objective import bump_height
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
-from jaxbump.surface import knot_vector, z_values
+from jaxbump.surface import basis_table, knot_vector, z_values
 
 DEGREES = [(1, 1), (2, 2), (3, 3), (1, 2), (3, 1), (2, 3)]
 
@@ -100,3 +100,16 @@ def test_walls_are_high():
     problem = make_problem(scene)
     h = bump_height(problem, jnp.array([[-0.01, 0.5], [0.5, 1.02], [0.5, 0.5]]))
     np.testing.assert_allclose(h, [1.0, 1.0, 0.0])
+
+
+@pytest.mark.parametrize("num_ctrl,degree", [(9, 1), (12, 2), (64, 2), (20, 3)])
+def test_interior_spans_share_the_uniform_basis(num_ctrl, degree):
+    """What surface._basis relies on for its select path: on clamped uniform knots every span
+    p .. S - p - 1 has the same polynomials, only the p spans at either end can differ."""
+    table = basis_table(num_ctrl, degree)
+    spans = num_ctrl - degree
+    interior = table[degree : spans - degree]
+    np.testing.assert_allclose(interior, np.broadcast_to(table[degree], interior.shape), atol=1e-12)
+    if degree >= 2:  # the clamped end spans differ (degree 1: all are hat functions)
+        assert np.abs(table[0] - table[degree]).max() > 1e-3
+        assert np.abs(table[-1] - table[degree]).max() > 1e-3

@@ -1,0 +1,139 @@
+"""`jaxbump bench`: throughput of the compiled objective and of whole generations.
+
+Compiles once (timed), then times the search objective alone on a population and whole GA
+generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk`), medians over
+repeats, and the NumPy peer (benchmarks/numpy_peer.py) on the same chromosomes in the same
+process. A benchmark, not a test: the figures depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import resource
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump import ga
+from jaxbump.problem import make_problem
+from jaxbump.scene import Scene
+from jaxbump.solve import config_of, settings
+
+PEER_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_peer.py"
+
+
+def load_peer():
+    """The NumPy peer module, or None when the package is installed without benchmarks/."""
+    if not PEER_PATH.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("jaxbump_numpy_peer", PEER_PATH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def bench(
+    scene: Scene,
+    *,
+    population: int = 10_000,
+    generations: int = 10,
+    repeats: int = 5,
+    preset: str | None = None,
+    motion_samples: int | None = None,
+    numpy_peer: bool = True,
+    seed: int = 0,
+) -> dict:
+    """Measure; returns the figures as a dict (the keys `jaxbump bench --json` prints)."""
+    s = settings(scene, population=population, preset=preset, motion_samples=motion_samples)
+    config = config_of(scene, s)
+    problem = make_problem(scene)
+    params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, 10**9)
+    never = jnp.int32(2**30)
+    key = jax.random.key(seed)
+
+    start = time.perf_counter()
+    init = ga.init_jit.lower(key, problem, config).compile()
+    chunk = ga.run_chunk.lower(
+        jax.eval_shape(lambda: ga.init(key, problem, config)),
+        problem,
+        params,
+        never,
+        never,
+        config=config,
+        length=generations,
+    ).compile()
+    evaluate = (
+        jax.jit(ga.evaluate_population, static_argnames="config")
+        .lower(problem, jax.eval_shape(lambda: ga.init(key, problem, config)).population, config)
+        .compile()
+    )
+    compile_s = time.perf_counter() - start
+
+    state = jax.block_until_ready(init(key, problem))
+    population_now = state.population
+    jax.block_until_ready(evaluate(problem, population_now))  # warm
+    eval_s = _median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)
+
+    holder = {"state": state}
+
+    def generation_block():
+        holder["state"], _ = chunk(holder["state"], problem, params, never, never)
+        jax.block_until_ready(holder["state"])
+
+    generation_block()  # warm
+    chunk_s = _median_time(generation_block, repeats)
+
+    out = {
+        "scene": scene.name,
+        "population": population,
+        "generations": generations,
+        "repeats": repeats,
+        "preset": s.preset,
+        "motion_samples": s.motion_samples,
+        "points_per_evaluation": _points_per_evaluation(scene, s.motion_samples),
+        "evaluations_per_s": population / eval_s,
+        "generations_per_s": generations / chunk_s,
+        "individuals_per_s": population * generations / chunk_s,
+        "compile_s": compile_s,
+        "peak_rss_mb": None,
+        "numpy_evaluations_per_s": None,
+        "speedup_vs_numpy": None,
+        "devices": jax.device_count(),
+        "platform": jax.devices()[0].platform,
+    }
+    peer_module = load_peer() if numpy_peer else None
+    if peer_module is not None:
+        peer = peer_module.Peer(scene)
+        chroms = [np.asarray(x) for x in population_now]
+        peer_s = _median_time(
+            lambda: peer.search_energy(*chroms, s.encoding, s.motion_samples),
+            max(1, min(repeats, 3)),
+        )
+        out["numpy_evaluations_per_s"] = population / peer_s
+        out["speedup_vs_numpy"] = out["evaluations_per_s"] / out["numpy_evaluations_per_s"]
+    out["peak_rss_mb"] = peak_rss_mb()
+    return out
+
+
+def _points_per_evaluation(scene: Scene, motion_samples: int) -> int:
+    """Surface points one search-energy evaluation reads."""
+    configs = scene.num_tasks * (1 + scene.intermediate)
+    return configs * (1 + motion_samples) * scene.num_joints * scene.link_samples
