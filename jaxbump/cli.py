@@ -1,4 +1,4 @@
-"""The command line: jaxbump solve | verify | export | show | bench."""
+"""The command line: jaxbump solve | compare | verify | export | show | bench."""
 
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ def _solve(args) -> int:
         population=args.population,
         generations=args.generations,
         preset=args.preset,
+        variant=args.variant,
         progress=not args.quiet,
     )
     out.mkdir(parents=True, exist_ok=True)
@@ -46,6 +47,8 @@ def _solve(args) -> int:
         f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}"
     )
     print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
+    if r.refinement:
+        print(f"  {r.variant}: {r.refinement}")
     print(f"  wrote result.json, convergence.png, tour.png, trajectory.csv in {out}")
     return 0
 
@@ -93,6 +96,50 @@ def _export(args) -> int:
 
 def _show(args) -> int:
     print(load_scene(args.scene).summary())
+    return 0
+
+
+VARIANTS = ("ga", "ga+refine", "memetic")
+
+
+class OptionError(ValueError):
+    """A bad command-line value that argparse cannot check."""
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-9' or '0,3,5' (or a mix: '0-2,7') to a list of seeds."""
+    seeds = []
+    try:
+        for part in text.split(","):
+            a, sep, b = part.strip().partition("-")
+            seeds += list(range(int(a), int(b) + 1)) if sep else [int(a)]
+    except ValueError:
+        raise OptionError(f"--seeds: expected e.g. 0-9 or 0,3,5, got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise OptionError(f"--seeds: expected non-negative seeds, got {text!r}")
+    return seeds
+
+
+def _compare(args) -> int:
+    from jaxbump.compare import compare, format_table
+
+    scene = load_scene(args.scene)
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad or not variants:
+        raise OptionError(f"--variants: expected some of {', '.join(VARIANTS)}, got {bad}")
+    rows = compare(
+        scene,
+        parse_seeds(args.seeds),
+        Path(args.out),
+        variants=variants,
+        population=args.population,
+        generations=args.generations,
+        preset=args.preset,
+        progress=not args.quiet,
+    )
+    print(format_table(rows))
+    print(f"wrote compare.csv and compare.png in {args.out}")
     return 0
 
 
@@ -149,8 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, help="population size")
     p.add_argument("--generations", type=int, help="generations per run")
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
+    p.add_argument("--variant", choices=VARIANTS, help="ga (default), ga+refine or memetic")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_solve)
+    p = sub.add_parser("compare", help="run the variants over seeds; DIR/compare.csv and .png")
+    p.add_argument("scene")
+    p.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 0,3,5 (default 0-9)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated")
+    p.add_argument("--population", type=int, help="population size")
+    p.add_argument("--generations", type=int, help="generations per run")
+    p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_compare)
     p = sub.add_parser("verify", help="re-run the exact checker on a stored result")
     p.add_argument("scene")
     p.add_argument("result")
@@ -199,7 +257,7 @@ def main(argv=None) -> int:
             return 2
     try:
         return args.func(args)
-    except (SceneError, ResultError, SolutionError, ExportError) as err:
+    except (SceneError, ResultError, SolutionError, ExportError, OptionError) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

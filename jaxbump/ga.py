@@ -69,6 +69,9 @@ class GAConfig(NamedTuple):
     repair:           re-solve the last two joints of task configurations analytically.
     motion_samples:   configurations inside every move where the search also measures Flat
                       (0: the paper's eq. 9 alone).
+    refine_every:     memetic variant: every this many generations the best `refine_top`
+                      individuals are refined by gradient (refine.py, `refine_steps` Adam steps)
+                      inside the compiled step and written back (0: off, the pure GA).
     """
 
     population: int
@@ -80,6 +83,9 @@ class GAConfig(NamedTuple):
     elitism: int = 2
     repair: bool = True
     motion_samples: int = 16
+    refine_every: int = 0
+    refine_top: int = 4
+    refine_steps: int = 20
 
 
 class GAParams(NamedTuple):
@@ -300,6 +306,8 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         )
         energy = energy.at[worst].set(state.energy[elite])
         fitness = fitness.at[worst].set(state.fitness[elite])
+    if config.refine_every:
+        children, energy, fitness = _memetic(problem, children, energy, fitness, state, config)
     i = jnp.argmin(energy)
     improved = energy[i] < state.best_energy
     best = jax.tree_util.tree_map(
@@ -328,6 +336,39 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         active=jnp.bool_(True),
     )
     return new_state, metrics
+
+
+def refine_config(config: GAConfig):
+    """The refinement the memetic variant runs (same encoding and motion samples as the GA)."""
+    from jaxbump.refine import RefineConfig
+
+    return RefineConfig(
+        steps=config.refine_steps,
+        encoding=config.encoding,
+        motion_samples=config.motion_samples,
+    )
+
+
+def _memetic(problem, children, energy, fitness, state, config: GAConfig):
+    """Every config.refine_every generations: refine the best refine_top children (one
+    vmapped refinement, a real branch of lax.cond: the other generations skip its cost)."""
+    from jaxbump.refine import refine_one
+
+    top = min(config.refine_top, config.population)
+    rconfig = refine_config(config)
+
+    def polish(args):
+        children, energy, fitness = args
+        idx = jnp.argsort(energy)[:top]
+        out = jax.vmap(refine_one, in_axes=(None, 0, None))(problem, take(children, idx), rconfig)
+        children = jax.tree_util.tree_map(lambda c, r: c.at[idx].set(r), children, out.chromosome)
+        energy = energy.at[idx].set(out.energy)
+        ok = jnp.isfinite(out.energy) & (out.energy > 0)
+        fitness = fitness.at[idx].set(jnp.where(ok, 1.0 / out.energy, 0.0))
+        return children, energy, fitness
+
+    due = (state.generation + 1) % config.refine_every == 0
+    return jax.lax.cond(due, polish, lambda a: a, (children, energy, fitness))
 
 
 def finished(state: GAState, max_generations, max_stall):

@@ -46,6 +46,14 @@ def wrap_angle(x, lo):
     return lo + jnp.mod(x - lo, TWO_PI)
 
 
+def _arccos(x):
+    """arccos on [-1, 1] with a finite gradient everywhere (0 at the ends, where arccos' is
+    infinite): the same values, and no NaN in jax.grad through a stretched or folded arm."""
+    interior = jnp.abs(x) < 1.0
+    safe = jnp.where(interior, x, 0.0)
+    return jnp.where(interior, jnp.arccos(safe), jax.lax.stop_gradient(jnp.arccos(x)))
+
+
 def solve_last_two(theta, target, link_lengths, base, lo, hi) -> jax.Array:
     """Re-solve the last two joints so the tip reaches `target`, keeping the others.
 
@@ -71,7 +79,7 @@ def solve_last_two(theta, target, link_lengths, base, lo, hi) -> jax.Array:
     dist = jnp.clip(dist, jnp.abs(l1 - l2), l1 + l2)
     cos_elbow = jnp.clip((dist**2 - l1**2 - l2**2) / (2.0 * l1 * l2), -1.0, 1.0)
     branch = jnp.where(jnp.sin(theta[n - 1]) < 0, -1.0, 1.0)
-    elbow = branch * jnp.arccos(cos_elbow)
+    elbow = branch * _arccos(cos_elbow)
     shoulder = jnp.arctan2(delta[1], delta[0]) - jnp.arctan2(
         l2 * jnp.sin(elbow), l1 + l2 * jnp.cos(elbow)
     )

@@ -26,6 +26,10 @@ FIELDS = (
     "wall_time_s",
     "seed",
 )
+# Written only by the gradient-refined variants (issue 5), after the fields above: `variant`
+# ("ga+refine" or "memetic") and `refinement` (what the refinement did: "accepted: ...", or
+# "rejected: ..." when the exact checker or E refused it and the GA's plan was kept).
+OPTIONAL_FIELDS = ("variant", "refinement")
 
 
 class ResultError(ValueError):
@@ -59,11 +63,15 @@ class Result:
     evaluations: int
     wall_time_s: float
     seed: int
+    variant: str | None = None
+    refinement: str | None = None
 
     one_based = True  # `tour` holds 1-based ids (read by jaxbump.verify)
 
     def to_dict(self) -> dict:
-        return {f: getattr(self, f) for f in FIELDS}
+        doc = {f: getattr(self, f) for f in FIELDS}
+        doc.update({f: getattr(self, f) for f in OPTIONAL_FIELDS if getattr(self, f) is not None})
+        return doc
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
@@ -102,7 +110,7 @@ def load_result(path) -> Result:
     missing = [f for f in FIELDS if f not in doc]
     if missing:
         raise ResultError(f"{path}: {missing[0]}: missing key")
-    unknown = [k for k in doc if k not in FIELDS]
+    unknown = [k for k in doc if k not in FIELDS + OPTIONAL_FIELDS]
     if unknown:
         raise ResultError(f"{path}: {unknown[0]}: unknown key")
 
@@ -131,6 +139,9 @@ def load_result(path) -> Result:
         raise ResultError(f"{path}: collision_free: expected true or false")
     if not isinstance(doc["scene"], str):
         raise ResultError(f"{path}: scene: expected a string")
+    for key in OPTIONAL_FIELDS:
+        if key in doc and not isinstance(doc[key], str):
+            raise ResultError(f"{path}: {key}: expected a string")
     return Result(
         scene=doc["scene"],
         tour=tour,
@@ -147,4 +158,6 @@ def load_result(path) -> Result:
         evaluations=int(num("evaluations")),
         wall_time_s=num("wall_time_s"),
         seed=int(num("seed")),
+        variant=doc.get("variant"),
+        refinement=doc.get("refinement"),
     )

@@ -206,6 +206,12 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "elitism": (integer(0), None),
         "repair": (choice("ik", "none"), None),
         "motion_samples": (integer(0, 64), None),
+        # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
+        "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
+        "refine_every": (integer(1, 10_000_000), 25),
+        "refine_top": (integer(1, 10_000), 4),
+        "refine_steps": (integer(1, 100_000), 20),
+        "refine_optimizer": (choice("adam", "lbfgs"), "adam"),
     },
 }
 _ARRAY_TABLES = ("obstacle", "task")

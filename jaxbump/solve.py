@@ -47,6 +47,11 @@ class Settings(NamedTuple):
     repair: str
     motion_samples: int
     mutation_sigma: float
+    variant: str
+    refine_every: int
+    refine_top: int
+    refine_steps: int
+    refine_optimizer: str
 
 
 def settings(scene: Scene, **overrides) -> Settings:
@@ -72,12 +77,21 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
         elitism=min(s.elitism, s.population - 1),
         repair=s.repair == "ik",
         motion_samples=s.motion_samples,
+        refine_every=s.refine_every if s.variant == "memetic" else 0,
+        refine_top=s.refine_top,
+        refine_steps=s.refine_steps,
     )
+
+
+# Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
+# per-call budget; the final polish of one chromosome can afford many more).
+FINAL_REFINE_STEPS = 300
 
 
 class History(NamedTuple):
     """Per-generation figures over all runs, NumPy arrays of equal length."""
 
+    wall_s: np.ndarray  # seconds since solve started (compilation included), per generation
     run: np.ndarray
     best_energy: np.ndarray
     mean_energy: np.ndarray
@@ -85,11 +99,15 @@ class History(NamedTuple):
 
 
 class Solution(NamedTuple):
+    """result: what result.json holds. ga_result: for the ga+refine variant, the Result of the
+    same GA run before refinement (its wall time stops there), else None."""
+
     result: Result
     plan: Plan
     verification: Verification
     history: History
     settings: Settings
+    ga_result: Result | None = None
 
 
 def _distinct(chroms: ga.Chromosome, energies):
@@ -127,13 +145,18 @@ def solve(
     key = jax.random.key(s.seed)
     seeds = None
     num_seeds = int(s.seeding_fraction * s.population)
-    candidates, history = [], []
+    candidates, history, wall_columns = [], [], []
     total_generations = 0
     for run in range(s.runs):
         key, key_run = jax.random.split(key)
-        on_chunk = None
-        if bar is not None:
-            on_chunk = _bar_update(bar, scene, problem, config, run, s)
+        marks = [(0, time.perf_counter() - start)]
+        bar_update = _bar_update(bar, scene, problem, config, run, s) if bar is not None else None
+
+        def on_chunk(state, metrics, marks=marks, bar_update=bar_update):
+            marks.append((int(state.generation), time.perf_counter() - start))
+            if bar_update is not None:
+                bar_update(state, metrics)
+
         state, metrics = ga.run(
             key_run,
             problem,
@@ -147,6 +170,8 @@ def solve(
         )
         total_generations += int(state.generation)
         history.append((np.full(len(metrics.best_energy), run), metrics))
+        gens, times = np.array(marks).T
+        wall_columns.append(np.interp(np.arange(1, len(metrics.best_energy) + 1), gens, times))
         candidates.append(ga.top_individuals(state, 1))
         if num_seeds > 0 and run + 1 < s.runs:
             seeds = ga.top_individuals(state, num_seeds)
@@ -165,10 +190,31 @@ def solve(
         plan = chrom_lib.decode(problem, ga.take(pool, i), s.encoding)
         check = verify(scene, plan)
         if chosen is None or (check.collision_free and not chosen[1].collision_free):
-            chosen = (plan, check)
+            chosen = (plan, check, i)
         if check.collision_free:
             break
-    plan, check = chosen
+    plan, check, index = chosen
+    info, ga_result = {}, None
+    if s.variant != "ga":
+        info["variant"] = s.variant
+    if s.variant == "ga+refine":
+        ga_result = make_result(
+            scene,
+            problem,
+            plan,
+            check,
+            generations=total_generations,
+            evaluations=s.population * (total_generations + s.runs),
+            wall_time_s=time.perf_counter() - start,
+            seed=s.seed,
+        )
+        plan, check, info["refinement"] = _final_refine(
+            scene, problem, config, s, ga.take(pool, index), plan, check
+        )
+    elif s.variant == "memetic":
+        info["refinement"] = (
+            f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
+        )
     wall = time.perf_counter() - start
     result = make_result(
         scene,
@@ -179,16 +225,44 @@ def solve(
         evaluations=s.population * (total_generations + s.runs),
         wall_time_s=wall,
         seed=s.seed,
+        **info,
     )
     runs_col = np.concatenate([h[0] for h in history])
     metrics = [h[1] for h in history]
     hist = History(
+        wall_s=np.concatenate(wall_columns),
         run=runs_col,
         best_energy=np.concatenate([m.best_energy for m in metrics]),
         mean_energy=np.concatenate([m.mean_energy for m in metrics]),
         cycle_time=np.concatenate([m.cycle_time for m in metrics]),
     )
-    return Solution(result, plan, check, hist, s)
+    return Solution(result, plan, check, hist, s, ga_result)
+
+
+def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
+    """The ga+refine variant: refine the chosen chromosome; keep the refined plan only if the
+    exact checker finds it collision-free (when the unrefined one was) and its eq. 9 E is not
+    higher. Returns (plan, check, what happened)."""
+    from jaxbump.refine import RefineConfig, refine
+
+    rconfig = RefineConfig(
+        steps=FINAL_REFINE_STEPS,
+        optimizer=s.refine_optimizer,
+        encoding=config.encoding,
+        motion_samples=config.motion_samples,
+    )
+    out = refine(problem, jax.tree_util.tree_map(lambda x: x[None], chrom), rconfig)
+    new_plan = chrom_lib.decode(problem, ga.take(out.chromosome, 0), config.encoding)
+    old_e = float(objective.energy(problem, plan))
+    new_e = float(objective.energy(problem, new_plan))
+    new_check = verify(scene, new_plan)
+    if check.collision_free and not new_check.collision_free:
+        return plan, check, "rejected: the refined plan collides (exact check); GA plan kept"
+    if not new_e <= old_e and not (new_check.collision_free and not check.collision_free):
+        return plan, check, f"rejected: refined E {new_e:.6g} > GA E {old_e:.6g}; GA plan kept"
+    if new_e == old_e:
+        return plan, check, "no change: no refined iterate was better; GA plan kept"
+    return new_plan, new_check, f"accepted: E {old_e:.6g} -> {new_e:.6g}"
 
 
 def make_result(scene, problem, plan: Plan, check: Verification, **info) -> Result:
@@ -211,6 +285,8 @@ def make_result(scene, problem, plan: Plan, check: Verification, **info) -> Resu
         evaluations=int(info["evaluations"]),
         wall_time_s=round(float(info["wall_time_s"]), 3),
         seed=int(info["seed"]),
+        variant=info.get("variant"),
+        refinement=info.get("refinement"),
     )
 
 

@@ -78,3 +78,41 @@ def test_every_subcommand_has_help(capsys):
             main([cmd, "--help"])
         assert info.value.code == 0
         assert "usage: jaxbump " + cmd in capsys.readouterr().out
+
+
+def test_bench_json(configs, capsys):
+    """`jaxbump bench --json`: the issue's fields, on the last line, with sane values (the
+    figures themselves are benchmark output, never checked against a speed)."""
+    code = main(
+        [
+            "bench",
+            str(configs / "scene1.toml"),
+            "--population",
+            "64",
+            "--generations",
+            "2",
+            "--repeats",
+            "1",
+            "--json",
+        ]
+    )
+    assert code == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    figures = json.loads(last)
+    for field in (
+        "population",
+        "evaluations_per_s",
+        "generations_per_s",
+        "individuals_per_s",
+        "compile_s",
+        "peak_rss_mb",
+        "numpy_evaluations_per_s",
+    ):
+        assert field in figures, field
+        assert figures[field] > 0, field
+    assert figures["population"] == 64
+    assert (
+        abs(figures["individuals_per_s"] - 64 * figures["generations_per_s"])
+        < 1e-6 * (figures["individuals_per_s"])
+    )
+    assert main(["bench", str(configs / "scene1.toml"), "--repeats", "0"]) == 2

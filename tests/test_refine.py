@@ -1,0 +1,220 @@
+"""Gradient refinement (jaxbump.refine) and the ga+refine / memetic variants."""
+
+import dataclasses
+import importlib
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxbump import chromosome as chrom_lib
+from jaxbump import ga, refine
+from jaxbump.cli import main
+from jaxbump.problem import make_problem
+from jaxbump.result import load_result
+from jaxbump.scene import load_scene
+
+solve_mod = importlib.import_module("jaxbump.solve")  # the package exports solve() by this name
+
+
+@pytest.fixture(scope="module")
+def scene3(configs):
+    return load_scene(configs / "scene3.toml")
+
+
+def repaired(problem, scene, k, seed=0):
+    keys = jax.random.split(jax.random.key(seed), k)
+    pop = jax.vmap(chrom_lib.random_chromosome, in_axes=(0, None, None, None))(
+        keys, problem, scene.intermediate, "keyed"
+    )
+    return chrom_lib.repair_population(problem, pop, "keyed")
+
+
+def test_surrogate_gradient_matches_finite_differences(scene3):
+    scene = scene3.replace(continuous=True)  # no limits: no clipping kinks
+    problem = make_problem(scene)
+    config = refine.RefineConfig(motion_samples=4)
+    pop = repaired(problem, scene, 64)
+
+    def smooth_point(c):
+        """Tips on their points, no stretched or folded elbow (the snap's clip is a kink)."""
+        plan = chrom_lib.decode(problem, c, "keyed")
+        elbows = np.sin(np.asarray(plan.task_configs)[:, -1])
+        return float(refine._misses(problem, c, config)) < 1e-6 and np.all(np.abs(elbows) > 0.2)
+
+    chrom = next(c for c in (ga.take(pop, i) for i in range(64)) if smooth_point(c))
+
+    def f(task, inter):
+        return refine.surrogate_energy(
+            problem, chrom._replace(task=task, inter=inter), 0.02, config
+        )
+
+    g_task, g_inter = jax.grad(f, argnums=(0, 1))(chrom.task, chrom.inter)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        d_task = jnp.asarray(rng.normal(size=chrom.task.shape), jnp.float32)
+        d_inter = jnp.asarray(rng.normal(size=chrom.inter.shape), jnp.float32)
+        norm = float(jnp.sqrt(jnp.sum(d_task**2) + jnp.sum(d_inter**2)))
+        d_task, d_inter = d_task / norm, d_inter / norm
+        h = 1e-3
+        fd = (
+            float(f(chrom.task + h * d_task, chrom.inter + h * d_inter))
+            - float(f(chrom.task - h * d_task, chrom.inter - h * d_inter))
+        ) / (2 * h)
+        ad = float(jnp.sum(g_task * d_task) + jnp.sum(g_inter * d_inter))
+        assert abs(fd - ad) <= 0.05 * abs(ad) + 1e-5, (fd, ad)
+
+
+def test_smooth_cycle_time_bounds_the_true_one(scene3):
+    """tau LSE >= max, within tau log n, so the surrogate tc is within M (1 + r) tau log n."""
+    from jaxbump import objective
+
+    problem = make_problem(scene3)
+    chrom = ga.take(repaired(problem, scene3, 2), 0)
+    plan = chrom_lib.decode(problem, chrom, "keyed")
+    tc = float(objective.cycle_time(problem, plan))
+    moves = scene3.num_tasks * (1 + scene3.intermediate)
+    for tau in (0.1, 0.01, 0.001):
+        smooth = float(refine.smooth_cycle_time(problem, plan, tau, 1e-6))
+        assert tc - 1e-3 <= smooth <= tc + moves * tau * np.log(scene3.num_joints) + 1e-3
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
+def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
+    problem = make_problem(scene3)
+    chroms = repaired(problem, scene3, 3, seed=1)
+    config = refine.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
+    out = refine.refine(problem, chroms, config)
+    assert out.history.shape == (3, 30)
+    np.testing.assert_array_equal(out.chromosome.tour, chroms.tour)  # the tour is fixed
+    assert np.all(np.asarray(out.energy) <= np.asarray(out.start_energy))
+    assert np.all(np.asarray(out.energy) < 0.999 * np.asarray(out.start_energy))
+    # The energy reported is the true one of the chromosome returned, not the surrogate.
+    again = jax.vmap(lambda c: refine.true_energy(problem, c, config))(out.chromosome)
+    np.testing.assert_allclose(again, out.energy, rtol=1e-6)
+    # Limits kept, tips still on their points.
+    plans = jax.vmap(lambda c: chrom_lib.decode(problem, c, "keyed"))(out.chromosome)
+    assert np.all(np.asarray(plans.task_configs) >= np.asarray(problem.joint_lo) - 1e-6)
+    assert np.all(np.asarray(plans.task_configs) <= np.asarray(problem.joint_hi) + 1e-6)
+    misses = jax.vmap(lambda c: refine._misses(problem, c, config))(out.chromosome)
+    assert np.all(np.asarray(misses) <= refine.MISS_TOLERANCE)
+
+
+def test_refine_rejects_bad_options(scene3):
+    problem = make_problem(scene3)
+    chroms = repaired(problem, scene3, 1)
+    with pytest.raises(ValueError, match="optimizer"):
+        refine.refine(problem, chroms, optimizer="sgd")
+    with pytest.raises(ValueError, match="steps"):
+        refine.refine(problem, chroms, steps=0)
+
+
+def test_exact_checker_guards_acceptance(configs, monkeypatch):
+    """A refined plan the exact checker says collides is refused; the GA's plan is kept."""
+    scene = load_scene(configs / "scene1.toml")
+    real = solve_mod.verify
+    calls = []
+
+    def verify_refusing_refined(scene_, plan):
+        check = real(scene_, plan)
+        calls.append(plan)
+        if len(calls) > 1 and monkeypatch_state["refuse"]:
+            return dataclasses.replace(check, collision_free=False)
+        return check
+
+    monkeypatch_state = {"refuse": False}
+    kwargs = dict(seed=0, population=40, generations=20, variant="ga+refine")
+    sol = solve_mod.solve(scene, **kwargs)
+    assert sol.ga_result is not None and sol.result.variant == "ga+refine"
+    if not sol.ga_result.collision_free:
+        pytest.skip("the GA found no collision-free plan at this size")
+    monkeypatch.setattr(solve_mod, "verify", verify_refusing_refined)
+    monkeypatch_state["refuse"] = True
+    guarded = solve_mod.solve(scene, **kwargs)
+    # The last verify call is the refined plan's; it was refused, so the GA's plan stands.
+    assert guarded.result.refinement.startswith("rejected")
+    assert guarded.result.collision_free
+    assert guarded.result.tour == guarded.ga_result.tour
+    assert guarded.result.task_configs == guarded.ga_result.task_configs
+
+
+def test_memetic_compiles_once_and_refines_inside(configs):
+    scene = load_scene(configs / "scene1.toml")
+    problem = make_problem(scene)
+    config = ga.GAConfig(
+        population=24,
+        num_intermediate=scene.intermediate,
+        motion_samples=2,
+        refine_every=2,
+        refine_top=2,
+        refine_steps=3,
+    )
+    params = ga.make_params(horizon=12)
+    before = ga.run_chunk._cache_size()
+    state, metrics = ga.run(
+        jax.random.key(0),
+        problem,
+        params,
+        config,
+        generations=12,
+        stall_generations=100,
+        chunk=4,
+    )
+    assert ga.run_chunk._cache_size() == before + 1  # 3 chunks, one compilation
+    assert int(state.generation) == 12 and np.all(np.isfinite(metrics.best_energy))
+    # The refinement is really in the loop: the same run without it differs.
+    plain, _ = ga.run(
+        jax.random.key(0),
+        problem,
+        params,
+        config._replace(refine_every=0),
+        generations=12,
+        stall_generations=100,
+        chunk=4,
+    )
+    assert not np.array_equal(np.asarray(plain.population.task), np.asarray(state.population.task))
+
+
+def test_cli_variant_and_compare(configs, tmp_path, capsys):
+    out = tmp_path / "solve"
+    args = ["--population", "30", "--generations", "12", "--quiet"]
+    assert (
+        main(
+            [
+                "solve",
+                str(configs / "scene1.toml"),
+                "--out",
+                str(out),
+                "--variant",
+                "ga+refine",
+                *args,
+            ]
+        )
+        == 0
+    )
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["variant"] == "ga+refine" and isinstance(doc["refinement"], str)
+    assert list(doc)[-2:] == ["variant", "refinement"]
+    assert load_result(out / "result.json").refinement == doc["refinement"]
+    cmp_dir = tmp_path / "cmp"
+    assert (
+        main(
+            ["compare", str(configs / "scene1.toml"), "--seeds", "0", "--out", str(cmp_dir), *args]
+        )
+        == 0
+    )
+    table = capsys.readouterr().out
+    for variant in ("ga", "ga+refine", "memetic"):
+        assert variant in table
+    lines = (cmp_dir / "compare.csv").read_text().splitlines()
+    assert lines[0].startswith("variant,seed,tour,cycle_time") and len(lines) == 4
+    assert (cmp_dir / "compare.png").stat().st_size > 10_000
+    assert (
+        main(["compare", str(configs / "scene1.toml"), "--seeds", "x", "--out", str(cmp_dir)]) == 2
+    )
+    assert (
+        main(["compare", str(configs / "scene1.toml"), "--variants", "gaa", "--out", str(cmp_dir)])
+        == 2
+    )
