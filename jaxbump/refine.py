@@ -99,10 +99,10 @@ def snap(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
     """The last two joints of every task configuration solved onto its task point (the elbow
     branch each has now kept); differentiable in the proximal joints.
 
-    Of the solution's angles modulo 2 pi, the one nearest the current angle is taken where it is
-    within the limits: solve_last_two wraps into [lo, lo + 2 pi), and an angle crossing lo would
-    otherwise jump by a full turn, and the moves with it. Where it is not, the wrapped solution
-    is kept: the tip stays on its point, and the jump is the joint limit's doing.
+    Of the solution's angles modulo 2 pi, the one nearest the current angle is taken, clipped to
+    the limits: solve_last_two wraps into [lo, lo + 2 pi), and an angle crossing a limit would
+    otherwise jump by a full turn, and the moves with it. Where the clip takes the tip off its
+    point, refine_one undoes the step for that configuration (reach is a hard constraint).
     """
     slots = chrom_lib.task_genes_by_tour_position(chrom, encoding)
     solve = jax.vmap(kinematics.solve_last_two, in_axes=(0, 0, None, None, None, None))
@@ -116,9 +116,8 @@ def snap(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
         problem.joint_hi,
     )
     step = jnp.mod(solved - old + jnp.pi, 2.0 * jnp.pi) - jnp.pi
-    nearest = old + step
-    within = (nearest >= problem.joint_lo) & (nearest <= problem.joint_hi)
-    fixed = jnp.where(problem.continuous | ~within, solved, nearest)
+    nearest = jnp.clip(old + step, problem.joint_lo, problem.joint_hi)
+    fixed = jnp.where(problem.continuous, solved, nearest)
     return chrom._replace(task=chrom.task.at[slots].set(fixed))
 
 
