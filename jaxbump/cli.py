@@ -1,4 +1,4 @@
-"""The command line: jaxbump solve | compare | verify | export | show | bench."""
+"""The command line: jaxbump solve | compare | plot | verify | export | show | bench."""
 
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ def _solve(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
     write_atomic(out / "trajectory.csv", export.to_csv(export.trajectory(scene, sol.result)))
+    write_atomic(out / "history.csv", history_csv(sol.history))
     import matplotlib.pyplot as plt
 
     for name, fig in (
@@ -49,7 +50,92 @@ def _solve(args) -> int:
     print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
     if r.refinement:
         print(f"  {r.variant}: {r.refinement}")
-    print(f"  wrote result.json, convergence.png, tour.png, trajectory.csv in {out}")
+    print(f"  wrote result.json, history.csv, convergence.png, tour.png, trajectory.csv in {out}")
+    return 0
+
+
+HISTORY_COLUMNS = ("generation", "run", "wall_s", "best_energy", "mean_energy", "cycle_time")
+
+
+def history_csv(history) -> str:
+    """The per-generation History as CSV (read back by `jaxbump plot` for convergence.png)."""
+    lines = [",".join(HISTORY_COLUMNS)]
+    for i in range(len(history.best_energy)):
+        lines.append(
+            f"{i + 1},{int(history.run[i])},{history.wall_s[i]:.4f},{history.best_energy[i]:.9g},"
+            f"{history.mean_energy[i]:.9g},{history.cycle_time[i]:.9g}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def read_history(path):
+    """history.csv back into a solve.History; raises OptionError on a malformed file."""
+    import numpy as np
+
+    from jaxbump.solve import History
+
+    try:
+        rows = Path(path).read_text().strip().splitlines()
+        if rows[0].split(",") != list(HISTORY_COLUMNS):
+            raise ValueError("unexpected header")
+        data = np.array([[float(x) for x in r.split(",")] for r in rows[1:]]).reshape(-1, 6)
+    except (OSError, ValueError, IndexError) as err:
+        raise OptionError(f"{path}: not a jaxbump history.csv: {err}") from None
+    return History(
+        wall_s=data[:, 2],
+        run=data[:, 1].astype(int),
+        best_energy=data[:, 3],
+        mean_energy=data[:, 4],
+        cycle_time=data[:, 5],
+    )
+
+
+def _plot(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxbump import plot
+
+    scene = load_scene(args.scene)
+    result = load_result(args.result)
+    from jaxbump.checker import solution_arrays
+
+    solution_arrays(scene, result)  # a result that does not fit the scene: exit 2 here
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    history_path = (
+        Path(args.history) if args.history else Path(args.result).with_name("history.csv")
+    )
+    figures = [
+        ("surface.png", lambda: plot.surface(scene, result)),
+        ("configurations.png", lambda: plot.configurations(scene, result)),
+        ("intermediates.png", lambda: plot.intermediates(scene, result, leg=args.leg - 1)),
+        ("tour.png", lambda: plot.tour(scene, result)),
+    ]
+    if history_path.is_file():
+        history = read_history(history_path)
+        figures.append(("convergence.png", lambda: plot.convergence(history)))
+    elif args.history:
+        raise OptionError(f"--history: {history_path}: no such file")
+    else:
+        print(
+            f"jaxbump: no {history_path} (written by solve): convergence.png skipped",
+            file=sys.stderr,
+        )
+    if not 1 <= args.leg <= len(result.tour):
+        raise OptionError(f"--leg must be in 1..{len(result.tour)}, got {args.leg}")
+    written = []
+    for name, make in figures:
+        fig = make()
+        fig.savefig(out / name, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        written.append(name)
+    if not args.no_animation:
+        plot.animate(scene, result, out / "motion.gif", fps=args.fps, frames=args.frames)
+        written.append("motion.gif")
+    print(f"wrote {', '.join(written)} in {out}")
     return 0
 
 
@@ -209,6 +295,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_compare)
+    p = sub.add_parser("plot", help="write the pictures of a result (surface, arm, tour, GIF)")
+    p.add_argument("scene")
+    p.add_argument("result")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--history", help="history.csv for convergence.png (default: beside RESULT)")
+    p.add_argument("--leg", type=int, default=1, help="leg of the tour for intermediates.png")
+    p.add_argument("--fps", type=int, default=20, help="frames per second of motion.gif")
+    p.add_argument("--frames", type=int, default=160, help="frames in motion.gif")
+    p.add_argument("--no-animation", action="store_true", help="skip motion.gif")
+    p.set_defaults(func=_plot)
     p = sub.add_parser("verify", help="re-run the exact checker on a stored result")
     p.add_argument("scene")
     p.add_argument("result")
@@ -248,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
-    minimum.update({"link_samples": 1, "motion_samples": 0})
+    minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2})
     for name, least in minimum.items():
         value = getattr(args, name, None)
         if value is not None and value < least:

@@ -114,3 +114,148 @@ def joints(scene, result, *, dwell: float = 0.0):
     ax_q.grid(alpha=0.3)
     ax_v.grid(alpha=0.3)
     return fig
+
+
+def _task_labels(ax, scene):
+    for k, p in enumerate(scene.tasks):
+        ax.plot(*p, "k*", ms=10)
+        ax.annotate(
+            str(k + 1), p, xytext=(5, 5), textcoords="offset points", fontsize=12, weight="bold"
+        )
+    ax.plot(*scene.base, "ks", ms=8, label="base")
+
+
+def surface(scene, result=None, *, resolution: int = 200, ax=None):
+    """The bump surface S_z (eq. 3) in 3D over the workspace, obstacles outlined on the floor
+    and at the bump height (the paper's fig. 3b); with a result, the arm at every task point
+    lifted onto the surface."""
+    from jaxbump.objective import bump_height
+    from jaxbump.problem import make_problem
+
+    problem = make_problem(scene)
+    t = np.linspace(0.0, 1.0, resolution)
+    uu, vv = np.meshgrid(t, t, indexing="ij")
+    zz = np.asarray(bump_height(problem, np.stack([uu, vv], -1).astype(np.float32)))
+    xx, yy = scene.origin[0] + scene.size * uu, scene.origin[1] + scene.size * vv
+    if ax is None:
+        fig = plt.figure(figsize=(8, 6.5))
+        ax = fig.add_subplot(projection="3d")
+    else:
+        fig = ax.figure
+    ax.plot_surface(xx, yy, zz, cmap="viridis", linewidth=0, rstride=1, cstride=1, alpha=0.85)
+    for poly in scene.obstacles:
+        ring = np.vstack([poly, poly[:1]])
+        ax.plot(ring[:, 0], ring[:, 1], 0.0, color="k", lw=1.2)
+        ax.plot(ring[:, 0], ring[:, 1], scene.obstacle_height, color="0.2", lw=0.8, ls="--")
+    if result is not None:
+        tour_ids, task, _ = _arrays(scene, result)
+        for i in range(len(tour_ids)):
+            pts = verify_lib.forward_kinematics(scene, task[i])
+            uv = (pts - scene.origin) / scene.size
+            z = np.asarray(bump_height(problem, uv.astype(np.float32)))
+            ax.plot(
+                pts[:, 0], pts[:, 1], z + 0.02 * scene.obstacle_height, "-o", color="r", ms=2, lw=2
+            )
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("S_z")
+    ax.set_title(
+        f"{scene.name}: bump surface ({scene.grid}x{scene.grid} control points, "
+        f"degree {scene.degree[0]},{scene.degree[1]})"
+    )
+    return fig
+
+
+def configurations(scene, result, ax=None):
+    """The arm at every task point (obstacles filled, task ids labelled), one colour per stop
+    of the tour, numbered in visiting order."""
+    fig, ax = _workspace_axes(scene, ax)
+    tour_ids, task, _ = _arrays(scene, result)
+    colors = plt.cm.viridis(np.linspace(0, 0.9, len(tour_ids)))
+    for i, k in enumerate(tour_ids):
+        _draw_arm(
+            ax, scene, task[i], color=colors[i], lw=2.5, label=f"stop {i + 1}: task {int(k) + 1}"
+        )
+    _task_labels(ax, scene)
+    ax.set_title(f"{scene.name}: the arm at every task point")
+    ax.legend(loc="lower left", fontsize=8)
+    return fig
+
+
+def intermediates(scene, result, leg: int = 0, ax=None):
+    """One leg of the tour: the configuration at its start and end task point (bold) and the r
+    intermediate configurations between them (thin, numbered), with the tip's path."""
+    fig, ax = _workspace_axes(scene, ax)
+    tour_ids, task, inter = _arrays(scene, result)
+    m = len(tour_ids)
+    if not 0 <= leg < m:
+        raise ValueError(f"leg must be in 0..{m - 1}, got {leg}")
+    start, end = task[leg], task[(leg + 1) % m]
+    configs = np.vstack([start[None], inter[leg], end[None]])
+    # The sampler closes the motion (last config back to the first): keep this leg's moves.
+    samples, move, _ = verify_lib.sample_motion(scene, configs, 0.005 * scene.size)
+    moves = len(configs) - 1
+    tips = verify_lib.forward_kinematics(scene, samples[move < moves])[:, -1]
+    ax.plot(tips[:, 0], tips[:, 1], "-", color="tab:red", lw=1.2, label="tip path")
+    a, b = int(tour_ids[leg]) + 1, int(tour_ids[(leg + 1) % m]) + 1
+    _draw_arm(ax, scene, start, color="tab:blue", lw=3, label=f"at task {a}")
+    for j, cfg in enumerate(inter[leg]):
+        pts = _draw_arm(
+            ax,
+            scene,
+            cfg,
+            color="0.35",
+            lw=1.2,
+            alpha=0.8,
+            label="intermediate" if j == 0 else None,
+        )
+        ax.annotate(
+            str(j + 1),
+            pts[-1],
+            xytext=(3, -10),
+            textcoords="offset points",
+            fontsize=8,
+            color="0.3",
+        )
+    _draw_arm(ax, scene, end, color="tab:green", lw=3, label=f"at task {b}")
+    _task_labels(ax, scene)
+    ax.set_title(
+        f"{scene.name}: leg {leg + 1}, task {a} to task {b} ({len(inter[leg])} "
+        "intermediate configurations)"
+    )
+    ax.legend(loc="lower left", fontsize=8)
+    return fig
+
+
+def animate(scene, result, path, *, fps: int = 20, frames: int = 160, dwell: float = 0.3):
+    """The whole cycle as a GIF at `path` (joint-space interpolation, timed as the cycle time
+    assumes; `dwell` s at each task point), written with matplotlib's PillowWriter. Returns
+    the number of frames written."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from jaxbump.export import trajectory
+
+    traj = trajectory(scene, result, dwell=dwell)
+    duration = float(traj.time[-1])
+    times = np.linspace(0.0, duration, max(int(frames), 2))
+    positions = np.stack(
+        [np.interp(times, traj.time, traj.positions[:, j]) for j in range(traj.positions.shape[1])],
+        axis=-1,
+    )
+    joints = verify_lib.forward_kinematics(scene, positions)
+    fig, ax = _workspace_axes(scene)
+    _task_labels(ax, scene)
+    (arm,) = ax.plot([], [], "-o", color="tab:blue", lw=3, ms=4)
+    (trail,) = ax.plot([], [], "-", color="tab:red", lw=1)
+    label = ax.set_title("")
+
+    def draw(i):
+        arm.set_data(joints[i, :, 0], joints[i, :, 1])
+        trail.set_data(joints[: i + 1, -1, 0], joints[: i + 1, -1, 1])
+        label.set_text(f"{scene.name}: t = {times[i]:.2f} s of {duration:.2f} s")
+        return arm, trail, label
+
+    anim = FuncAnimation(fig, draw, frames=len(times), blit=False)
+    anim.save(str(path), writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return len(times)

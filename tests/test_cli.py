@@ -116,3 +116,61 @@ def test_bench_json(configs, capsys):
         < 1e-6 * (figures["individuals_per_s"])
     )
     assert main(["bench", str(configs / "scene1.toml"), "--repeats", "0"]) == 2
+
+
+def test_plot_writes_every_picture(configs, tmp_path, capsys):
+    out = tmp_path / "run"
+    scene = str(configs / "scene1.toml")
+    assert (
+        main(
+            [
+                "solve",
+                scene,
+                "--out",
+                str(out),
+                "--population",
+                "20",
+                "--generations",
+                "5",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (out / "history.csv").read_text().startswith("generation,run,wall_s,best_energy")
+    pics = tmp_path / "pics"
+    assert (
+        main(
+            [
+                "plot",
+                scene,
+                str(out / "result.json"),
+                "--out",
+                str(pics),
+                "--frames",
+                "4",
+                "--leg",
+                "2",
+            ]
+        )
+        == 0
+    )
+    for name in (
+        "surface.png",
+        "configurations.png",
+        "intermediates.png",
+        "tour.png",
+        "convergence.png",
+        "motion.gif",
+    ):
+        assert (pics / name).stat().st_size > 5_000, name
+    from PIL import Image
+
+    with Image.open(pics / "motion.gif") as gif:
+        assert gif.n_frames == 4
+    assert main(["plot", scene, str(out / "result.json"), "--out", str(pics), "--leg", "9"]) == 2
+    assert (
+        main(["plot", str(configs / "scene3.toml"), str(out / "result.json"), "--out", str(pics)])
+        == 2
+    )  # a scene-I result does not fit scene III
+    capsys.readouterr()
