@@ -33,5 +33,5 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
 
 
 def test_there_are_notebooks():
-    assert any(p.name.startswith("02_") for p in NOTEBOOKS), NOTEBOOKS
+    assert {p.name[:3] for p in NOTEBOOKS} >= {"01_", "02_"}, NOTEBOOKS
     assert os.path.isdir(NOTEBOOKS[0].parent)
