@@ -72,6 +72,9 @@ class GAConfig(NamedTuple):
     refine_every:     memetic variant: every this many generations the best `refine_top`
                       individuals are refined by gradient (refine.py, `refine_steps` Adam steps)
                       inside the compiled step and written back (0: off, the pure GA).
+    fixed_tour:       every individual keeps the tour given to `init` (no inversion; Order
+                      Crossover of equal tours is that tour): the GA over configurations only,
+                      the decoupled approach the paper compares against.
     """
 
     population: int
@@ -86,6 +89,7 @@ class GAConfig(NamedTuple):
     refine_every: int = 0
     refine_top: int = 4
     refine_steps: int = 20
+    fixed_tour: bool = False
 
 
 class GAParams(NamedTuple):
@@ -191,7 +195,9 @@ def take(tree, idx):
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
 
-def init(key, problem: Problem, config: GAConfig, seeds: Chromosome | None = None) -> GAState:
+def init(
+    key, problem: Problem, config: GAConfig, seeds: Chromosome | None = None, tour=None
+) -> GAState:
     """A random initial population; `seeds` (leading axis k <= P) replace the first k.
 
     With config.repair the task configurations are solved analytically from random proximal
@@ -202,6 +208,11 @@ def init(key, problem: Problem, config: GAConfig, seeds: Chromosome | None = Non
     population = jax.vmap(chrom_lib.random_chromosome, in_axes=(0, None, None, None))(
         keys, problem, config.num_intermediate, config.encoding
     )
+    if config.fixed_tour:
+        if tour is None:
+            raise ValueError("config.fixed_tour needs the tour (0-based ids)")
+        fixed = jnp.broadcast_to(jnp.asarray(tour, jnp.int32), population.tour.shape)
+        population = population._replace(tour=fixed)
     if config.repair:
         population = chrom_lib.repair_population(problem, population, config.encoding)
     if seeds is not None:
@@ -246,12 +257,14 @@ def _crossover_pair(key, a: Chromosome, b: Chromosome, rate, blocks: bool):
     return pick(c1, a), pick(c2, b)
 
 
-def _mutate(key, c: Chromosome, rate, sigma, gene_lo, gene_hi, gaussian: bool):
+def _mutate(key, c: Chromosome, rate, sigma, gene_lo, gene_hi, gaussian: bool, invert=True):
     key_inv, key_cut, key_reset, key_gene, key_gauss = jax.random.split(key, 5)
     lo, hi = operators.cut_points(key_cut, c.tour.shape[0])
     tour = jnp.where(
         jax.random.uniform(key_inv) < rate, operators.inversion(c.tour, lo, hi), c.tour
     )
+    if not invert:
+        tour = c.tour
     genes = chrom_lib.flat_angles(c)
     genes = jnp.where(
         jax.random.uniform(key_reset) < rate,
@@ -285,7 +298,7 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     gene_lo, gene_hi = chrom_lib.gene_bounds(problem, config.num_intermediate, config.encoding)
     progress = jnp.minimum(state.generation / jnp.maximum(params.horizon, 1.0), 1.0)
     sigma = params.mutation_sigma * (1.0 - 0.9 * progress)
-    children = jax.vmap(_mutate, in_axes=(0, 0, None, None, None, None, None))(
+    children = jax.vmap(_mutate, in_axes=(0, 0, None, None, None, None, None, None))(
         jax.random.split(key_mutate, size),
         children,
         params.mutation_rate,
@@ -293,6 +306,7 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         gene_lo,
         gene_hi,
         config.mutation == "gaussian",
+        not config.fixed_tour,
     )
     if config.repair:
         children = chrom_lib.repair_population(problem, children, config.encoding)
@@ -406,6 +420,7 @@ def run(
     chunk: int = 25,
     seeds: Chromosome | None = None,
     on_chunk: Callable[[GAState, Metrics], None] | None = None,
+    tour=None,
 ):
     """One GA run to termination: `generations` generations, or `stall_generations` without a
     change of the best chromosome, whichever comes first.
@@ -414,7 +429,7 @@ def run(
     metrics)` is called after every chunk (for a progress bar).
     Returns (final GAState, Metrics as NumPy arrays over the generations actually run).
     """
-    state = init_jit(key, problem, config, seeds)
+    state = init_jit(key, problem, config, seeds, tour)
     history = []
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
     while not bool(finished(state, max_gen, max_stall)):

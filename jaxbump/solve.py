@@ -130,14 +130,22 @@ def solve(
     generations: int | None = None,
     progress: bool = False,
     chunk: int = 25,
+    tour=None,
     **overrides,
 ) -> Solution:
     """Solve a scene with the GA; every figure of the Result is from the exact checker or eq. 9.
 
-    Keyword overrides take any [ga] key (preset, encoding, elitism, runs, ...).
+    Keyword overrides take any [ga] key (preset, encoding, elitism, runs, ...). `tour` (1-based
+    task ids) fixes the tour: the GA then searches the configurations only.
     """
     s = settings(scene, seed=seed, population=population, generations=generations, **overrides)
     config = config_of(scene, s)
+    if tour is not None:
+        ids = np.asarray(tour, int) - 1
+        if sorted(ids.tolist()) != list(range(scene.num_tasks)):
+            raise ValueError(f"tour must be a permutation of 1..{scene.num_tasks}, got {tour}")
+        config = config._replace(fixed_tour=True)
+        tour = jnp.asarray(ids, jnp.int32)
     problem = make_problem(scene)
     params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
     start = time.perf_counter()
@@ -167,6 +175,7 @@ def solve(
             chunk=chunk,
             seeds=seeds,
             on_chunk=on_chunk,
+            tour=tour,
         )
         total_generations += int(state.generation)
         history.append((np.full(len(metrics.best_energy), run), metrics))

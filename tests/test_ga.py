@@ -154,3 +154,16 @@ def test_a_sweep_over_rates_is_a_vmap(scene1):
         one = ga.step(state, problem, ga.make_params(cx, mu, 0.3, 50), config)[0].energy
         np.testing.assert_allclose(swept[i], one, rtol=1e-5)
     assert not np.allclose(swept[0], swept[1])  # the rates really differ in effect
+
+
+def test_fixed_tour_searches_configurations_only(configs):
+    """solve(tour=...): the decoupled approach; every individual keeps the tour."""
+    import pytest
+
+    from jaxbump import load_scene, solve
+
+    scene = load_scene(configs / "scene1.toml")
+    sol = solve(scene, seed=1, population=20, generations=6, tour=[2, 3, 1])
+    assert sol.result.tour == [2, 3, 1]
+    with pytest.raises(ValueError, match="permutation"):
+        solve(scene, population=20, generations=2, tour=[1, 1, 2])
