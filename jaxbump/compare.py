@@ -138,11 +138,12 @@ def format_table(rows) -> str:
     )
     lines = [head]
     for t in summary(rows):
-        reach = (
-            f"{t['time_to_ga_final_s']:.1f} ({t['reached']}/{t['seeds']})"
-            if t["reached"]
-            else f"never (0/{t['seeds']})"
-        )
+        if t["variant"] == "ga+refine":
+            reach = "n/a (ga's run)"
+        elif t["reached"]:
+            reach = f"{t['time_to_ga_final_s']:.1f} ({t['reached']}/{t['seeds']})"
+        else:
+            reach = f"never (0/{t['seeds']})"
         lines.append(
             f"{t['variant']:10s} {t['seeds']:5d} {t['collision_free']:9.0%} "
             f"{t['cycle_time']:10.4f} {t['max_position_error']:11.3g} {t['objective']:9.5f} "
