@@ -8,6 +8,7 @@ from jaxbump.checker import Verification, verify
 from jaxbump.chromosome import Chromosome
 from jaxbump.export import Trajectory, trajectory
 from jaxbump.ga import GAConfig, GAParams, GAState
+from jaxbump.gradient import RefineConfig, Refined, refine
 from jaxbump.objective import Terms, cycle_time, energy, flatness, position_error, terms
 from jaxbump.problem import Plan, Problem, make_problem
 from jaxbump.result import Result, ResultError, load_result
@@ -22,6 +23,8 @@ __all__ = [
     "GAState",
     "Plan",
     "Problem",
+    "RefineConfig",
+    "Refined",
     "Result",
     "ResultError",
     "Scene",
@@ -37,6 +40,7 @@ __all__ = [
     "make_problem",
     "parse_scene",
     "position_error",
+    "refine",
     "solve",
     "surface_height",
     "terms",

@@ -70,7 +70,7 @@ class GAConfig(NamedTuple):
     motion_samples:   configurations inside every move where the search also measures Flat
                       (0: the paper's eq. 9 alone).
     refine_every:     memetic variant: every this many generations the best `refine_top`
-                      individuals are refined by gradient (refine.py, `refine_steps` Adam steps)
+                      individuals are refined by gradient (gradient.py, `refine_steps` Adam steps)
                       inside the compiled step and written back (0: off, the pure GA).
     fixed_tour:       every individual keeps the tour given to `init` (no inversion; Order
                       Crossover of equal tours is that tour): the GA over configurations only,
@@ -354,7 +354,7 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
 
 def refine_config(config: GAConfig):
     """The refinement the memetic variant runs (same encoding and motion samples as the GA)."""
-    from jaxbump.refine import RefineConfig
+    from jaxbump.gradient import RefineConfig
 
     return RefineConfig(
         steps=config.refine_steps,
@@ -366,7 +366,7 @@ def refine_config(config: GAConfig):
 def _memetic(problem, children, energy, fitness, state, config: GAConfig):
     """Every config.refine_every generations: refine the best refine_top children (one
     vmapped refinement, a real branch of lax.cond: the other generations skip its cost)."""
-    from jaxbump.refine import refine_one
+    from jaxbump.gradient import refine_one
 
     top = min(config.refine_top, config.population)
     rconfig = refine_config(config)

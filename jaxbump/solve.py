@@ -252,7 +252,7 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
     """The ga+refine variant: refine the chosen chromosome; keep the refined plan only if the
     exact checker finds it collision-free (when the unrefined one was) and its eq. 9 E is not
     higher. Returns (plan, check, what happened)."""
-    from jaxbump.refine import RefineConfig, refine
+    from jaxbump.gradient import RefineConfig, refine
 
     rconfig = RefineConfig(
         steps=FINAL_REFINE_STEPS,

@@ -1,4 +1,4 @@
-"""Gradient refinement (jaxbump.refine) and the ga+refine / memetic variants."""
+"""Gradient refinement (jaxbump.refine, module jaxbump.gradient) and the variants."""
 
 import dataclasses
 import importlib
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, refine
+from jaxbump import ga, gradient
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
 from jaxbump.result import load_result
@@ -35,19 +35,19 @@ def repaired(problem, scene, k, seed=0):
 def test_surrogate_gradient_matches_finite_differences(scene3):
     scene = scene3.replace(continuous=True)  # no limits: no clipping kinks
     problem = make_problem(scene)
-    config = refine.RefineConfig(motion_samples=4)
+    config = gradient.RefineConfig(motion_samples=4)
     pop = repaired(problem, scene, 64)
 
     def smooth_point(c):
         """Tips on their points, no stretched or folded elbow (the snap's clip is a kink)."""
         plan = chrom_lib.decode(problem, c, "keyed")
         elbows = np.sin(np.asarray(plan.task_configs)[:, -1])
-        return float(refine._misses(problem, c, config)) < 1e-6 and np.all(np.abs(elbows) > 0.2)
+        return float(gradient._misses(problem, c, config)) < 1e-6 and np.all(np.abs(elbows) > 0.2)
 
     chrom = next(c for c in (ga.take(pop, i) for i in range(64)) if smooth_point(c))
 
     def f(task, inter):
-        return refine.surrogate_energy(
+        return gradient.surrogate_energy(
             problem, chrom._replace(task=task, inter=inter), 0.02, config
         )
 
@@ -77,7 +77,7 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
     tc = float(objective.cycle_time(problem, plan))
     moves = scene3.num_tasks * (1 + scene3.intermediate)
     for tau in (0.1, 0.01, 0.001):
-        smooth = float(refine.smooth_cycle_time(problem, plan, tau, 1e-6))
+        smooth = float(gradient.smooth_cycle_time(problem, plan, tau, 1e-6))
         assert tc - 1e-3 <= smooth <= tc + moves * tau * np.log(scene3.num_joints) + 1e-3
 
 
@@ -85,30 +85,30 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
 def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     problem = make_problem(scene3)
     chroms = repaired(problem, scene3, 3, seed=1)
-    config = refine.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
-    out = refine.refine(problem, chroms, config)
+    config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
+    out = gradient.refine(problem, chroms, config)
     assert out.history.shape == (3, 30)
     np.testing.assert_array_equal(out.chromosome.tour, chroms.tour)  # the tour is fixed
     assert np.all(np.asarray(out.energy) <= np.asarray(out.start_energy))
     assert np.all(np.asarray(out.energy) < 0.999 * np.asarray(out.start_energy))
     # The energy reported is the true one of the chromosome returned, not the surrogate.
-    again = jax.vmap(lambda c: refine.true_energy(problem, c, config))(out.chromosome)
+    again = jax.vmap(lambda c: gradient.true_energy(problem, c, config))(out.chromosome)
     np.testing.assert_allclose(again, out.energy, rtol=1e-6)
     # Limits kept, tips still on their points.
     plans = jax.vmap(lambda c: chrom_lib.decode(problem, c, "keyed"))(out.chromosome)
     assert np.all(np.asarray(plans.task_configs) >= np.asarray(problem.joint_lo) - 1e-6)
     assert np.all(np.asarray(plans.task_configs) <= np.asarray(problem.joint_hi) + 1e-6)
-    misses = jax.vmap(lambda c: refine._misses(problem, c, config))(out.chromosome)
-    assert np.all(np.asarray(misses) <= refine.MISS_TOLERANCE)
+    misses = jax.vmap(lambda c: gradient._misses(problem, c, config))(out.chromosome)
+    assert np.all(np.asarray(misses) <= gradient.MISS_TOLERANCE)
 
 
 def test_refine_rejects_bad_options(scene3):
     problem = make_problem(scene3)
     chroms = repaired(problem, scene3, 1)
     with pytest.raises(ValueError, match="optimizer"):
-        refine.refine(problem, chroms, optimizer="sgd")
+        gradient.refine(problem, chroms, optimizer="sgd")
     with pytest.raises(ValueError, match="steps"):
-        refine.refine(problem, chroms, steps=0)
+        gradient.refine(problem, chroms, steps=0)
 
 
 def test_exact_checker_guards_acceptance(configs, monkeypatch):
