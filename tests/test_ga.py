@@ -167,3 +167,29 @@ def test_fixed_tour_searches_configurations_only(configs):
     assert sol.result.tour == [2, 3, 1]
     with pytest.raises(ValueError, match="permutation"):
         solve(scene, population=20, generations=2, tour=[1, 1, 2])
+
+
+def test_repair_population_equals_vmapped_repair(configs):
+    """The compacted repair (analytic solve for all, fallbacks only where needed, in chunks)
+    gives the same bits as vmapping the per-chromosome repair."""
+    import jax
+    import numpy as np
+
+    from jaxbump import chromosome, load_scene
+    from jaxbump.problem import make_problem
+
+    scene = load_scene(configs / "scene3.toml")
+    problem = make_problem(scene)
+    keys = jax.random.split(jax.random.key(3), 96)
+    pop = jax.vmap(chromosome.random_chromosome, in_axes=(0, None, None, None))(
+        keys, problem, scene.intermediate, "keyed"
+    )
+    plain = jax.jit(jax.vmap(chromosome.repair, in_axes=(None, 0, None)), static_argnums=2)(
+        problem, pop, "keyed"
+    )
+    for chunk in (0, 16):  # default chunk, and several while_loop trips
+        fast = jax.jit(chromosome.repair_population, static_argnums=(2, 3))(
+            problem, pop, "keyed", chunk
+        )
+        # Both compiled: the same bits (eager op-by-op execution rounds differently).
+        np.testing.assert_array_equal(np.asarray(fast.task), np.asarray(plain.task))
