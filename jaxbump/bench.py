@@ -69,10 +69,11 @@ def bench(
     never = jnp.int32(2**30)
     key = jax.random.key(seed)
 
+    shape = jax.eval_shape(lambda: ga.init(key, problem, config))
     start = time.perf_counter()
     init = ga.init_jit.lower(key, problem, config).compile()
     chunk = ga.run_chunk.lower(
-        jax.eval_shape(lambda: ga.init(key, problem, config)),
+        shape,
         problem,
         params,
         never,
@@ -82,7 +83,7 @@ def bench(
     ).compile()
     evaluate = (
         jax.jit(ga.evaluate_population, static_argnames="config")
-        .lower(problem, jax.eval_shape(lambda: ga.init(key, problem, config)).population, config)
+        .lower(problem, shape.population, config)
         .compile()
     )
     compile_s = time.perf_counter() - start

@@ -22,6 +22,7 @@ import numpy as np
 from jaxbump import chromosome as chrom_lib
 from jaxbump import objective, operators
 from jaxbump.chromosome import Chromosome
+from jaxbump.gradient import RefineConfig, refine_one
 from jaxbump.problem import Problem
 
 # Values of the options beyond the paper, per preset. "paper" is section 5 as written;
@@ -354,8 +355,6 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
 
 def refine_config(config: GAConfig):
     """The refinement the memetic variant runs (same encoding and motion samples as the GA)."""
-    from jaxbump.gradient import RefineConfig
-
     return RefineConfig(
         steps=config.refine_steps,
         encoding=config.encoding,
@@ -366,8 +365,6 @@ def refine_config(config: GAConfig):
 def _memetic(problem, children, energy, fitness, state, config: GAConfig):
     """Every config.refine_every generations: refine the best refine_top children (one
     vmapped refinement, a real branch of lax.cond: the other generations skip its cost)."""
-    from jaxbump.gradient import refine_one
-
     top = min(config.refine_top, config.population)
     rconfig = refine_config(config)
 

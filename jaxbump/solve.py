@@ -203,20 +203,17 @@ def solve(
         if check.collision_free:
             break
     plan, check, index = chosen
+    counts = dict(
+        generations=total_generations,
+        evaluations=s.population * (total_generations + s.runs),
+        seed=s.seed,
+    )
     info, ga_result = {}, None
     if s.variant != "ga":
         info["variant"] = s.variant
     if s.variant == "ga+refine":
-        ga_result = make_result(
-            scene,
-            problem,
-            plan,
-            check,
-            generations=total_generations,
-            evaluations=s.population * (total_generations + s.runs),
-            wall_time_s=time.perf_counter() - start,
-            seed=s.seed,
-        )
+        wall_ga = time.perf_counter() - start
+        ga_result = make_result(scene, problem, plan, check, wall_time_s=wall_ga, **counts)
         plan, check, info["refinement"] = _final_refine(
             scene, problem, config, s, ga.take(pool, index), plan, check
         )
@@ -225,17 +222,7 @@ def solve(
             f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
         )
     wall = time.perf_counter() - start
-    result = make_result(
-        scene,
-        problem,
-        plan,
-        check,
-        generations=total_generations,
-        evaluations=s.population * (total_generations + s.runs),
-        wall_time_s=wall,
-        seed=s.seed,
-        **info,
-    )
+    result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     runs_col = np.concatenate([h[0] for h in history])
     metrics = [h[1] for h in history]
     hist = History(
