@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import objective, operators
+from jaxbump import kinematics, objective, operators, two_opt
 from jaxbump.chromosome import Chromosome
 from jaxbump.gradient import RefineConfig, refine_one
 from jaxbump.problem import Problem
@@ -37,6 +37,8 @@ PRESETS = {
         "repair": "none",
         "motion_samples": 0,
         "mutation_sigma": 0.0,
+        "elbow_flip": False,
+        "two_opt": 0,
     },
     "default": {
         "encoding": "keyed",
@@ -47,6 +49,8 @@ PRESETS = {
         "repair": "ik",
         "motion_samples": 16,
         "mutation_sigma": 0.3,
+        "elbow_flip": True,
+        "two_opt": 2,
     },
 }
 
@@ -70,6 +74,12 @@ class GAConfig(NamedTuple):
     repair:           re-solve the last two joints of task configurations analytically.
     motion_samples:   configurations inside every move where the search also measures Flat
                       (0: the paper's eq. 9 alone).
+    elbow_flip:       mutation also mirrors the elbow (the last joint's angle negated) of each
+                      task configuration with probability mutation_rate; with repair the last two
+                      joints are then solved on the other IK branch.
+    two_opt:          keyed encoding: up to this many best-improvement 2-opt moves on every
+                      child's tour, judged by their exact change of the cycle time (two_opt.py;
+                      0: off).
     refine_every:     memetic variant: every this many generations the best `refine_top`
                       individuals are refined by gradient (gradient.py, `refine_steps` Adam steps)
                       inside the compiled step and written back (0: off, the pure GA).
@@ -87,6 +97,8 @@ class GAConfig(NamedTuple):
     elitism: int = 2
     repair: bool = True
     motion_samples: int = 16
+    elbow_flip: bool = True
+    two_opt: int = 2
     refine_every: int = 0
     refine_top: int = 4
     refine_steps: int = 20
@@ -258,14 +270,26 @@ def _crossover_pair(key, a: Chromosome, b: Chromosome, rate, blocks: bool):
     return pick(c1, a), pick(c2, b)
 
 
-def _mutate(key, c: Chromosome, rate, sigma, gene_lo, gene_hi, gaussian: bool, invert=True):
-    key_inv, key_cut, key_reset, key_gene, key_gauss = jax.random.split(key, 5)
+def _flip_elbows(key, task, rate, lo, hi):
+    """Each task configuration's last joint negated (the mirrored elbow) with probability rate,
+    kept in the joint's range."""
+    flip = jax.random.uniform(key, task.shape[:-1]) < rate
+    mirrored = jnp.clip(kinematics.wrap_angle(-task[..., -1], lo[-1]), lo[-1], hi[-1])
+    return task.at[..., -1].set(jnp.where(flip, mirrored, task[..., -1]))
+
+
+def _mutate(
+    key, c: Chromosome, rate, sigma, gene_lo, gene_hi, limits, gaussian: bool, invert, flip: bool
+):
+    key_inv, key_cut, key_reset, key_gene, key_gauss, key_flip = jax.random.split(key, 6)
     lo, hi = operators.cut_points(key_cut, c.tour.shape[0])
     tour = jnp.where(
         jax.random.uniform(key_inv) < rate, operators.inversion(c.tour, lo, hi), c.tour
     )
     if not invert:
         tour = c.tour
+    if flip:
+        c = c._replace(task=_flip_elbows(key_flip, c.task, rate, *limits))
     genes = chrom_lib.flat_angles(c)
     genes = jnp.where(
         jax.random.uniform(key_reset) < rate,
@@ -299,18 +323,26 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     gene_lo, gene_hi = chrom_lib.gene_bounds(problem, config.num_intermediate, config.encoding)
     progress = jnp.minimum(state.generation / jnp.maximum(params.horizon, 1.0), 1.0)
     sigma = params.mutation_sigma * (1.0 - 0.9 * progress)
-    children = jax.vmap(_mutate, in_axes=(0, 0, None, None, None, None, None, None))(
+    children = jax.vmap(_mutate, in_axes=(0, 0) + (None,) * 8)(
         jax.random.split(key_mutate, size),
         children,
         params.mutation_rate,
         sigma,
         gene_lo,
         gene_hi,
+        (problem.joint_lo, problem.joint_hi),
         config.mutation == "gaussian",
         not config.fixed_tour,
+        config.elbow_flip,
     )
     if config.repair:
         children = chrom_lib.repair_population(problem, children, config.encoding)
+    if config.two_opt and not config.fixed_tour:
+        if config.encoding != "keyed":
+            raise ValueError("two_opt needs the keyed encoding")
+        children = jax.vmap(two_opt.improve, in_axes=(None, 0, None))(
+            problem, children, config.two_opt
+        )
     energy, fitness = _evaluate(problem, children, config)
     if config.elitism:
         k = config.elitism

@@ -206,6 +206,8 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "elitism": (integer(0), None),
         "repair": (choice("ik", "none"), None),
         "motion_samples": (integer(0, 64), None),
+        "elbow_flip": (boolean, None),
+        "two_opt": (integer(0, 1000), None),
         # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),

@@ -47,6 +47,8 @@ class Settings(NamedTuple):
     repair: str
     motion_samples: int
     mutation_sigma: float
+    elbow_flip: bool
+    two_opt: int
     variant: str
     refine_every: int
     refine_top: int
@@ -61,8 +63,11 @@ def settings(scene: Scene, **overrides) -> Settings:
     values = dict(ga.PRESETS[given.get("preset", "default")])
     values.update(given)
     values.setdefault("preset", "default")
-    if values["encoding"] != "keyed" and values["crossover"] == "blocks":
-        values["crossover"] = "one_point"  # blocks belong to task ids: keyed encoding only
+    if values["encoding"] != "keyed":
+        # blocks and 2-opt's carried legs belong to task ids: keyed encoding only
+        if values["crossover"] == "blocks":
+            values["crossover"] = "one_point"
+        values["two_opt"] = 0
     return Settings(**{f: values[f] for f in Settings._fields})
 
 
@@ -77,6 +82,8 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
         elitism=min(s.elitism, s.population - 1),
         repair=s.repair == "ik",
         motion_samples=s.motion_samples,
+        elbow_flip=s.elbow_flip,
+        two_opt=s.two_opt,
         refine_every=s.refine_every if s.variant == "memetic" else 0,
         refine_top=s.refine_top,
         refine_steps=s.refine_steps,

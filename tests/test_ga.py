@@ -14,6 +14,10 @@ def scene1(configs):
     return load_scene(configs / "scene1.toml")
 
 
+# One compiled generation for the whole module (cached per config and shapes).
+jit_step = jax.jit(ga.step, static_argnames="config")
+
+
 def _setup(scene, **kw):
     problem = make_problem(scene)
     config = ga.GAConfig(population=40, num_intermediate=scene.intermediate, **kw)
@@ -33,13 +37,14 @@ def test_population_stays_valid(scene1, preset):
             elitism=0,
             repair=False,
             motion_samples=0,
+            elbow_flip=False,
+            two_opt=0,
         )
     )
     problem, config, params = _setup(scene1, **kw)
     state = ga.init_jit(jax.random.key(0), problem, config)
-    step = jax.jit(ga.step, static_argnames="config")
     for _ in range(5):
-        state, metrics = step(state, problem, params, config)
+        state, metrics = jit_step(state, problem, params, config)
     tours = np.asarray(state.population.tour)
     assert all(sorted(t) == list(range(scene1.num_tasks)) for t in tours.tolist())
     assert state.population.tour.dtype == jnp.int32
@@ -151,7 +156,7 @@ def test_a_sweep_over_rates_is_a_vmap(scene1):
     )
     swept = jax.jit(jax.vmap(lambda p: ga.step(state, problem, p, config)[0].energy))(stacked)
     for i, (cx, mu) in enumerate(rates):
-        one = ga.step(state, problem, ga.make_params(cx, mu, 0.3, 50), config)[0].energy
+        one = jit_step(state, problem, ga.make_params(cx, mu, 0.3, 50), config)[0].energy
         np.testing.assert_allclose(swept[i], one, rtol=1e-5)
     assert not np.allclose(swept[0], swept[1])  # the rates really differ in effect
 

@@ -38,20 +38,20 @@ def test_surrogate_gradient_matches_finite_differences(scene3):
     config = gradient.RefineConfig(motion_samples=4)
     pop = repaired(problem, scene, 64)
 
-    def smooth_point(c):
-        """Tips on their points, no stretched or folded elbow (the snap's clip is a kink)."""
-        plan = chrom_lib.decode(problem, c, "keyed")
-        elbows = np.sin(np.asarray(plan.task_configs)[:, -1])
-        return float(gradient._misses(problem, c, config)) < 1e-6 and np.all(np.abs(elbows) > 0.2)
+    # Tips on their points and no stretched or folded elbow (the snap's clip is a kink).
+    misses = jax.jit(jax.vmap(lambda c: gradient._misses(problem, c, config)))(pop)
+    elbows = np.sin(np.asarray(pop.task)[:, :, -1])  # keyed: task configurations by id
+    smooth = (np.asarray(misses) < 1e-6) & np.all(np.abs(elbows) > 0.2, axis=1)
+    chrom = ga.take(pop, int(np.argmax(smooth)))
+    assert smooth.any()
 
-    chrom = next(c for c in (ga.take(pop, i) for i in range(64)) if smooth_point(c))
-
+    @jax.jit
     def f(task, inter):
         return gradient.surrogate_energy(
             problem, chrom._replace(task=task, inter=inter), 0.02, config
         )
 
-    g_task, g_inter = jax.grad(f, argnums=(0, 1))(chrom.task, chrom.inter)
+    g_task, g_inter = jax.jit(jax.grad(f, argnums=(0, 1)))(chrom.task, chrom.inter)
     rng = np.random.default_rng(0)
     for _ in range(3):
         d_task = jnp.asarray(rng.normal(size=chrom.task.shape), jnp.float32)

@@ -1,0 +1,246 @@
+"""Solution quality against the exact optimum (two-link free space) or the best known (cluttered).
+
+    python benchmarks/quality.py [--seeds 0-9] [--presets paper,default] [--sets free2,clutter]
+                                 [--set KEY=VALUE ...] [--out docs/quality]
+    python benchmarks/quality.py --long [--sets clutter]     # refresh the best known values
+
+Scenes are generated from fixed seeds (jaxbump.generate) and written to OUT/scenes/. For each
+scene, preset and seed: the cycle time, its gap to the reference, whether the plan is ok
+(collision-free by the exact checker, max position error <= 1e-3 of the workspace size), and
+the wall time. References: jaxbump.oracle.two_link_optimum for "free2"; for "clutter" the best
+ok cycle time in benchmarks/quality_best_known.json (from --long runs), lowered whenever a run
+here finds better (the file is then updated and says so). OUT gets quality.csv (one row a run,
+written as it goes), quality.md (the summary table) and quality.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from jaxbump import generate, oracle, solve  # noqa: E402
+from jaxbump.scene import parse_scene  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+BEST_KNOWN = HERE / "quality_best_known.json"
+
+# (set, generator seed, keyword arguments): fixed, so every run measures the same scenes.
+SCENES = {
+    "free2": [
+        (101, dict(num_tasks=5)),
+        (102, dict(num_tasks=6, continuous=True)),
+        (103, dict(num_tasks=7)),
+        (104, dict(num_tasks=7, continuous=True)),
+    ],
+    "clutter": [
+        (201, dict(num_joints=3, num_tasks=6, num_obstacles=4)),
+        (202, dict(num_joints=4, num_tasks=7, num_obstacles=5)),
+    ],
+}
+# The long runs that set the best known cycle times of the cluttered scenes.
+LONG = dict(population=1000, generations=1000, stall_generations=200, runs=2, variant="ga+refine")
+
+
+def scene_text(kind, seed, kw):
+    if kind == "free2":
+        return generate.free_space_scene(seed, **kw)
+    return generate.cluttered_scene(seed, **kw)
+
+
+def parse_seeds(text):
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def parse_sets(items):
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        for cast in (int, float):
+            try:
+                value = cast(value)
+                break
+            except ValueError:
+                pass
+        if value in ("true", "false"):
+            value = value == "true"
+        out[key] = value
+    return out
+
+
+def load_best():
+    return json.loads(BEST_KNOWN.read_text()) if BEST_KNOWN.exists() else {}
+
+
+def save_best(best):
+    BEST_KNOWN.write_text(json.dumps(best, indent=2, sort_keys=True) + "\n")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=parse_seeds, default=list(range(10)))
+    parser.add_argument("--presets", default="paper,default")
+    parser.add_argument("--sets", default="free2,clutter")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--out", default=str(HERE.parent / "docs" / "quality"))
+    parser.add_argument("--long", action="store_true", help="long runs for the best known")
+    args = parser.parse_args()
+    overrides = parse_sets(args.set)
+    out = Path(args.out)
+    (out / "scenes").mkdir(parents=True, exist_ok=True)
+    best = load_best()
+    scenes = []
+    for kind in args.sets.split(","):
+        for seed, kw in SCENES[kind]:
+            text = scene_text(kind, seed, kw)
+            scene = parse_scene(text, source=kind)
+            (out / "scenes" / f"{scene.name}.toml").write_text(text)
+            if kind == "free2":
+                ref, how = oracle.two_link_optimum(scene).cycle_time, "exact"
+            else:
+                ref, how = best.get(scene.name, {}).get("cycle_time", float("inf")), "best known"
+            scenes.append((kind, scene, ref, how))
+
+    if args.long:
+        for _kind, scene, _, _ in scenes:
+            for seed in args.seeds[:2]:
+                t = time.perf_counter()
+                r = solve(scene, seed=seed, **{**LONG, **overrides}).result
+                ok = r.collision_free and r.max_position_error <= 1e-3 * scene.size
+                print(
+                    f"{scene.name} long seed {seed}: tc {r.cycle_time:.4f} ok {ok} "
+                    f"({time.perf_counter() - t:.0f} s)",
+                    flush=True,
+                )
+                _lower(best, scene.name, r.cycle_time, ok, f"long run seed {seed} {LONG}")
+        save_best(best)
+        return
+
+    rows = []
+    path = out / ("quality.csv" if not overrides else "quality_overrides.csv")
+    fields = [
+        "set",
+        "scene",
+        "preset",
+        "seed",
+        "cycle_time",
+        "reference",
+        "reference_kind",
+        "gap",
+        "ok",
+        "collision_free",
+        "max_position_error",
+        "within_0.1%",
+        "wall_time_s",
+        "generations",
+    ]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        for kind, scene, ref, how in scenes:
+            for preset in args.presets.split(","):
+                for seed in args.seeds:
+                    r = solve(scene, seed=seed, preset=preset, **overrides).result
+                    ok = r.collision_free and r.max_position_error <= 1e-3 * scene.size
+                    if how == "best known" and _lower(
+                        best, scene.name, r.cycle_time, ok, f"quality run {preset} seed {seed}"
+                    ):
+                        save_best(best)
+                    row = dict(
+                        set=kind,
+                        scene=scene.name,
+                        preset=preset,
+                        seed=seed,
+                        cycle_time=r.cycle_time,
+                        reference=ref,
+                        reference_kind=how,
+                        gap=None,
+                        ok=ok,
+                        collision_free=r.collision_free,
+                        max_position_error=r.max_position_error,
+                        wall_time_s=r.wall_time_s,
+                        generations=r.generations,
+                    )
+                    rows.append(row)
+                    writer.writerow(row)
+                    f.flush()
+                    print(json.dumps(row), flush=True)
+    # gaps against the final references (a run may have lowered the best known)
+    for row in rows:
+        ref = row["reference"]
+        if row["reference_kind"] == "best known":
+            ref = best.get(row["scene"], {}).get("cycle_time", float("inf"))
+        row["reference"] = ref
+        row["gap"] = row["cycle_time"] / ref - 1.0
+        row["within_0.1%"] = row["ok"] and row["gap"] <= 1e-3
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    table = summary(rows)
+    print(table)
+    if not overrides:
+        (out / "quality.md").write_text(table + "\n")
+        figure(rows, out / "quality.png")
+
+
+def _lower(best, name, cycle_time, ok, source) -> bool:
+    if not ok or cycle_time >= best.get(name, {}).get("cycle_time", float("inf")):
+        return False
+    best[name] = {"cycle_time": round(float(cycle_time), 6), "source": source}
+    return True
+
+
+def summary(rows) -> str:
+    lines = [
+        "| scene | reference | preset | ok | within 0.1% | gap median / max | median wall (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key in dict.fromkeys((r["scene"], r["preset"]) for r in rows):
+        sub = [r for r in rows if (r["scene"], r["preset"]) == key]
+        gaps = [r["gap"] for r in sub if r["ok"]]
+        gap = f"{100 * statistics.median(gaps):.2f}% / {100 * max(gaps):.2f}%" if gaps else "-"
+        ref = sub[0]
+        lines.append(
+            f"| {key[0]} | {ref['reference']:.4f} s ({ref['reference_kind']}) | {key[1]} | "
+            f"{sum(r['ok'] for r in sub)}/{len(sub)} | "
+            f"{sum(r['within_0.1%'] for r in sub)}/{len(sub)} | {gap} | "
+            f"{statistics.median(r['wall_time_s'] for r in sub):.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def figure(rows, path):
+    names = list(dict.fromkeys(r["scene"] for r in rows))
+    presets = list(dict.fromkeys(r["preset"] for r in rows))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for j, preset in enumerate(presets):
+        for i, name in enumerate(names):
+            sub = [r for r in rows if r["scene"] == name and r["preset"] == preset]
+            x = [i + 0.2 * (j - (len(presets) - 1) / 2)] * len(sub)
+            y = [max(100 * r["gap"], 1e-4) for r in sub]
+            colors = [f"C{j}" if r["ok"] else "red" for r in sub]
+            ax.scatter(x, y, c=colors, s=18, label=preset if i == 0 else None, alpha=0.8)
+    ax.set_yscale("log")
+    ax.axhline(0.1, color="gray", ls=":", lw=1)
+    ax.set_xticks(range(len(names)), names, rotation=20)
+    ax.set_ylabel("gap to the reference (%, 1e-4 = at it)")
+    ax.set_title("jaxbump quality: seeds per scene (red: not ok)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
