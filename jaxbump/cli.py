@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from jaxbump.checker import SolutionError
+from jaxbump.checkpoint import CheckpointError
 from jaxbump.result import ResultError, load_result, write_atomic
 from jaxbump.scene import SceneError, load_scene
 
@@ -27,6 +28,9 @@ def _solve(args) -> int:
         preset=args.preset,
         variant=args.variant,
         progress=not args.quiet,
+        checkpoint=args.checkpoint or args.resume,
+        checkpoint_every=args.checkpoint_every,
+        resume=args.resume,
     )
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
@@ -284,6 +288,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--variant", choices=VARIANTS, help="ga (default), ga+refine or memetic")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--checkpoint", metavar="DIR", help="save the GA state in DIR every few chunks")
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=4,
+        metavar="K",
+        help="chunks (of 25 generations) between checkpoints (default 4)",
+    )
+    p.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue from DIR's newest checkpoint (and keep checkpointing there); options "
+        "not given are the checkpoint's",
+    )
     p.set_defaults(func=_solve)
     p = sub.add_parser("compare", help="run the variants over seeds; DIR/compare.csv and .png")
     p.add_argument("scene")
@@ -344,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
+    minimum["checkpoint_every"] = 1
     minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2})
     for name, least in minimum.items():
         value = getattr(args, name, None)
@@ -353,7 +372,14 @@ def main(argv=None) -> int:
             return 2
     try:
         return args.func(args)
-    except (SceneError, ResultError, SolutionError, ExportError, OptionError) as err:
+    except (
+        SceneError,
+        ResultError,
+        SolutionError,
+        ExportError,
+        OptionError,
+        CheckpointError,
+    ) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -450,15 +450,18 @@ def run(
     seeds: Chromosome | None = None,
     on_chunk: Callable[[GAState, Metrics], None] | None = None,
     tour=None,
+    state: GAState | None = None,
 ):
     """One GA run to termination: `generations` generations, or `stall_generations` without a
     change of the best chromosome, whichever comes first.
 
     The result does not depend on `chunk` (the host only looks in between). `on_chunk(state,
-    metrics)` is called after every chunk (for a progress bar).
+    metrics)` is called after every chunk (for a progress bar, or a checkpoint). `state`
+    continues a run from a saved state instead of a new population (`key` is then unused).
     Returns (final GAState, Metrics as NumPy arrays over the generations actually run).
     """
-    state = init_jit(key, problem, config, seeds, tour)
+    if state is None:
+        state = init_jit(key, problem, config, seeds, tour)
     history = []
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
     while not bool(finished(state, max_gen, max_stall)):

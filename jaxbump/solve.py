@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbump import checkpoint as checkpoint_lib
 from jaxbump import chromosome as chrom_lib
 from jaxbump import ga, objective
 from jaxbump.checker import Verification, verify
@@ -138,14 +139,29 @@ def solve(
     progress: bool = False,
     chunk: int = 25,
     tour=None,
+    checkpoint=None,
+    checkpoint_every: int = 4,
+    resume=None,
     **overrides,
 ) -> Solution:
     """Solve a scene with the GA; every figure of the Result is from the exact checker or eq. 9.
 
     Keyword overrides take any [ga] key (preset, encoding, elitism, runs, ...). `tour` (1-based
     task ids) fixes the tour: the GA then searches the configurations only.
+    `checkpoint` (a folder): save the loop's state there every `checkpoint_every` chunks
+    (jaxbump/checkpoint.py). `resume` (a folder): continue from its newest checkpoint; the
+    settings are the checkpoint's (any given here must equal them), and the Result equals that
+    of an uninterrupted solve except `wall_time_s`, which adds the time spent before the stop.
     """
-    s = settings(scene, seed=seed, population=population, generations=generations, **overrides)
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    given = dict(seed=seed, population=population, generations=generations, **overrides)
+    if resume is not None:
+        given = {
+            **checkpoint_lib.read_settings(resume),
+            **{k: v for k, v in given.items() if v is not None},
+        }
+    s = settings(scene, **given)
     config = config_of(scene, s)
     if tour is not None:
         ids = np.asarray(tour, int) - 1
@@ -155,24 +171,69 @@ def solve(
         tour = jnp.asarray(ids, jnp.int32)
     problem = make_problem(scene)
     params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
-    start = time.perf_counter()
+    fixed = None if tour is None else np.asarray(tour).tolist()
+    ck = None
+    if resume is not None:
+        template = jax.eval_shape(
+            lambda k: ga.init(k, problem, config, None, tour), jax.random.key(0)
+        )
+        ck = checkpoint_lib.load(resume, problem=problem, settings=s, template=template, tour=fixed)
+    key = jax.random.key(s.seed) if ck is None else ck.key
+    first_run = 0 if ck is None else ck.run
+    candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
+    hist = {f: [] if ck is None else [ck.history[f]] for f in checkpoint_lib.HISTORY_FIELDS}
+    total_generations = 0 if ck is None else ck.generations
+    start = time.perf_counter() - (0.0 if ck is None else ck.elapsed_s)
     bar = _progress(scene, s) if progress else None
-    key = jax.random.key(s.seed)
     seeds = None
     num_seeds = int(s.seeding_fraction * s.population)
-    candidates, history, wall_columns = [], [], []
-    total_generations = 0
-    for run in range(s.runs):
-        key, key_run = jax.random.split(key)
-        marks = [(0, time.perf_counter() - start)]
+    for run in range(first_run, s.runs):
+        resumed = ck is not None and run == ck.run
+        key_run = None
+        if not resumed:
+            key, key_run = jax.random.split(key)
+        state0 = ck.state if resumed else None
         bar_update = _bar_update(bar, scene, problem, config, run, s) if bar is not None else None
+        mark = [0 if state0 is None else int(state0.generation), time.perf_counter() - start, 0]
 
-        def on_chunk(state, metrics, marks=marks, bar_update=bar_update):
-            marks.append((int(state.generation), time.perf_counter() - start))
+        def on_chunk(
+            state,
+            metrics,
+            run=run,
+            key=key,
+            mark=mark,
+            bar_update=bar_update,
+            done_before=total_generations,
+        ):
+            now = time.perf_counter() - start
+            active = np.asarray(metrics.active)
+            done = int(active.sum())
+            hist["run"].append(np.full(done, run))
+            hist["wall_s"].append(mark[1] + (now - mark[1]) * np.arange(1, done + 1) / done)
+            for f in ("best_energy", "mean_energy", "cycle_time"):
+                hist[f].append(np.asarray(getattr(metrics, f))[active])
+            mark[:] = [int(state.generation), now, mark[2] + 1]
             if bar_update is not None:
                 bar_update(state, metrics)
+            if checkpoint is not None and mark[2] % checkpoint_every == 0:
+                saved = ck_candidates(candidates, state)
+                checkpoint_lib.save(
+                    checkpoint,
+                    checkpoint_lib.Checkpoint(
+                        run=run,
+                        key=key,
+                        state=state,
+                        candidates=saved,
+                        history={f: np.concatenate(v) for f, v in hist.items()},
+                        generations=done_before,
+                        elapsed_s=now,
+                    ),
+                    problem=problem,
+                    settings=s,
+                    tour=fixed,
+                )
 
-        state, metrics = ga.run(
+        state, _ = ga.run(
             key_run,
             problem,
             params,
@@ -183,11 +244,9 @@ def solve(
             seeds=seeds,
             on_chunk=on_chunk,
             tour=tour,
+            state=state0,
         )
         total_generations += int(state.generation)
-        history.append((np.full(len(metrics.best_energy), run), metrics))
-        gens, times = np.array(marks).T
-        wall_columns.append(np.interp(np.arange(1, len(metrics.best_energy) + 1), gens, times))
         candidates.append(ga.top_individuals(state, 1))
         if num_seeds > 0 and run + 1 < s.runs:
             seeds = ga.top_individuals(state, num_seeds)
@@ -230,16 +289,15 @@ def solve(
         )
     wall = time.perf_counter() - start
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
-    runs_col = np.concatenate([h[0] for h in history])
-    metrics = [h[1] for h in history]
-    hist = History(
-        wall_s=np.concatenate(wall_columns),
-        run=runs_col,
-        best_energy=np.concatenate([m.best_energy for m in metrics]),
-        mean_energy=np.concatenate([m.mean_energy for m in metrics]),
-        cycle_time=np.concatenate([m.cycle_time for m in metrics]),
-    )
+    hist = History(**{f: np.concatenate(v) for f, v in hist.items()})
     return Solution(result, plan, check, hist, s, ga_result)
+
+
+def ck_candidates(candidates, state):
+    """The finished runs' best individuals as one Chromosome (k,), k = 0 before the first."""
+    if candidates:
+        return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
+    return jax.tree_util.tree_map(lambda x: x[None][:0], state.best)
 
 
 def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
