@@ -2,7 +2,8 @@
 
     python benchmarks/quality.py [--seeds 0-9] [--presets paper,default] [--sets free2,clutter]
                                  [--set KEY=VALUE ...] [--out docs/quality]
-    python benchmarks/quality.py --long [--sets clutter]     # refresh the best known values
+    python benchmarks/quality.py --long [--sets clutter] [--seeds 0-1] [--again]
+                                        # long runs for the best known (where none is yet)
 
 Scenes are generated from fixed seeds (jaxbump.generate) and written to OUT/scenes/. For each
 scene, preset and seed: the cycle time, its gap to the reference, whether the plan is ok
@@ -43,6 +44,11 @@ SCENES = {
     ],
     "clutter": [
         (201, dict(num_joints=3, num_tasks=6, num_obstacles=4)),
+        (203, dict(num_joints=4, num_tasks=6, num_obstacles=4)),
+    ],
+    # Not in the default sets: no run has found a collision-free plan (README, "Solution
+    # quality"): two long runs (population 1000, ga+refine) ended at 34.1 and 34.5 s, colliding.
+    "hard": [
         (202, dict(num_joints=4, num_tasks=7, num_obstacles=5)),
     ],
 }
@@ -53,6 +59,7 @@ LONG = dict(population=1000, generations=1000, stall_generations=200, runs=2, va
 def scene_text(kind, seed, kw):
     if kind == "free2":
         return generate.free_space_scene(seed, **kw)
+    # "clutter" and "hard"
     return generate.cluttered_scene(seed, **kw)
 
 
@@ -95,6 +102,7 @@ def main():
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", default=str(HERE.parent / "docs" / "quality"))
     parser.add_argument("--long", action="store_true", help="long runs for the best known")
+    parser.add_argument("--again", action="store_true", help="--long also where one is known")
     args = parser.parse_args()
     overrides = parse_sets(args.set)
     out = Path(args.out)
@@ -113,7 +121,9 @@ def main():
             scenes.append((kind, scene, ref, how))
 
     if args.long:
-        for _kind, scene, _, _ in scenes:
+        for _kind, scene, ref, _ in scenes:
+            if ref < float("inf") and not args.again:
+                continue  # has a best known already
             for seed in args.seeds[:2]:
                 t = time.perf_counter()
                 r = solve(scene, seed=seed, **{**LONG, **overrides}).result

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from jaxbump.checker import SolutionError
 from jaxbump.checkpoint import CheckpointError
+from jaxbump.ga import MemoryNeeded
 from jaxbump.result import ResultError, load_result, write_atomic
 from jaxbump.scene import SceneError, load_scene
 
@@ -379,6 +380,7 @@ def main(argv=None) -> int:
         ExportError,
         OptionError,
         CheckpointError,
+        MemoryNeeded,
     ) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2

@@ -174,7 +174,7 @@ def search_energy(problem: Problem, chrom: Chromosome, config: GAConfig) -> jax.
 
 # Individuals evaluated per batch: the population is evaluated as lax.map over batches of
 # this many, each batch vmapped, so the intermediate arrays of one batch stay in cache and
-# memory stays bounded for large populations (benchmarks/README.md: 1.3-1.5x at P = 10^4).
+# memory stays bounded for large populations (README "Performance": 1.3-1.5x at P = 10^4).
 EVAL_BATCH = 1024
 
 
@@ -436,6 +436,62 @@ run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termina
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
 
 init_jit = jax.jit(init, static_argnames=("config",))
+
+
+class MemoryNeeded(RuntimeError):
+    """A population too large for this machine's memory; the message names what it needs."""
+
+
+def memory_needed(problem: Problem, config: GAConfig, chunk: int, tour=None) -> int:
+    """Bytes one compiled chunk of generations needs: its arguments, outputs and temporaries,
+    by XLA's own account of the compiled program (nothing is allocated to find out, and the
+    compiled chunk is the one `run` then calls, from the compilation cache)."""
+    state = jax.eval_shape(lambda k: init(k, problem, config, None, tour), jax.random.key(0))
+    params = make_params()
+    stats = []
+    for lowered in (
+        init_jit.lower(jax.random.key(0), problem, config, None, tour),
+        run_chunk.lower(
+            state, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
+        ),
+    ):
+        m = lowered.compile().memory_analysis()
+        if m is None:
+            return 0
+        stats.append(
+            m.argument_size_in_bytes
+            + m.output_size_in_bytes
+            + m.temp_size_in_bytes
+            - m.alias_size_in_bytes
+        )
+    return max(stats)
+
+
+def available_memory() -> int | None:
+    """Bytes the OS says a new allocation can get (Linux MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(problem: Problem, config: GAConfig, chunk: int, tour=None) -> int:
+    """Raise MemoryNeeded, before any generation runs, when the compiled chunk needs more than
+    90% of the available memory. Returns the bytes needed."""
+    need = memory_needed(problem, config, chunk, tour)
+    have = available_memory()
+    if have is not None and need > 0.9 * have:
+        gib = 2.0**30
+        raise MemoryNeeded(
+            f"population {config.population} needs about {need / gib:.1f} GiB for one compiled "
+            f"chunk of {chunk} generations (XLA's estimate) and {have / gib:.1f} GiB are "
+            "available: use a smaller population"
+        )
+    return need
 
 
 def run(

@@ -178,6 +178,7 @@ def solve(
             lambda k: ga.init(k, problem, config, None, tour), jax.random.key(0)
         )
         ck = checkpoint_lib.load(resume, problem=problem, settings=s, template=template, tour=fixed)
+    ga.check_memory(problem, config, chunk, tour)  # compiles the chunk `run` calls (cached)
     key = jax.random.key(s.seed) if ck is None else ck.key
     first_run = 0 if ck is None else ck.run
     candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]

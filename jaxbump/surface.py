@@ -79,7 +79,7 @@ def _basis(table: jax.Array, x: jax.Array) -> tuple[jax.Array, list[jax.Array]]:
     (the uniform B-spline): only the p spans at each end differ. So, for p <= 3, each
     coefficient is the interior one replaced by selects at the 2 p boundary spans: elementwise
     code that XLA vectorizes, no gather at all. Higher degrees gather the span's row of
-    coefficients. Then p Horner steps per basis function. (benchmarks/README.md: the selects and
+    coefficients. Then p Horner steps per basis function. (README "Performance": the selects and
     scalar control gathers run at about 2.5x the speed of gathered rows on the CPU.)
     """
     spans, width = table.shape[0], table.shape[-1]

@@ -198,3 +198,21 @@ def test_repair_population_equals_vmapped_repair(configs):
         )
         # Both compiled: the same bits (eager op-by-op execution rounds differently).
         np.testing.assert_array_equal(np.asarray(fast.task), np.asarray(plain.task))
+
+
+def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys):
+    """Before any generation: the compiled chunk's own memory account against what the OS
+    has; the CLI says it in one line (exit 2)."""
+    from jaxbump.cli import main
+
+    monkeypatch.setattr(ga, "available_memory", lambda: 2**20)  # 1 MiB
+    scene = str(configs / "scene1.toml")
+    code = main(["solve", scene, "--out", "unused", "--population", "60", "--generations", "60"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "population 60 needs about" in err and "GiB are available" in err
+    problem = make_problem(load_scene(configs / "scene1.toml"))
+    config = ga.GAConfig(population=60, num_intermediate=2)
+    small = ga.memory_needed(problem, config, 25)
+    large = ga.memory_needed(problem, config._replace(population=6000), 25)
+    assert 0 < small < large
