@@ -217,7 +217,7 @@ def solve(
             if bar_update is not None:
                 bar_update(state, metrics)
             if checkpoint is not None and mark[2] % checkpoint_every == 0:
-                saved = ck_candidates(candidates, state)
+                saved = _stack_candidates(candidates, state)
                 checkpoint_lib.save(
                     checkpoint,
                     checkpoint_lib.Checkpoint(
@@ -294,7 +294,7 @@ def solve(
     return Solution(result, plan, check, hist, s, ga_result)
 
 
-def ck_candidates(candidates, state):
+def _stack_candidates(candidates, state):
     """The finished runs' best individuals as one Chromosome (k,), k = 0 before the first."""
     if candidates:
         return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)

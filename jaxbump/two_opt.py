@@ -46,12 +46,12 @@ def direct_times(problem: Problem, task: jax.Array) -> jax.Array:
     return jnp.max(jnp.abs(d) / problem.joint_velocity, axis=-1)
 
 
-def gains(problem: Problem, chrom: Chromosome) -> jax.Array:
+def gains(problem: Problem, chrom: Chromosome, legs=None) -> jax.Array:
     """(M, M) s: gain[a, b] of reversing tour positions a..b (a < b; not the whole tour);
-    -inf where the move is not one."""
+    -inf where the move is not one. `legs`: leg_times(problem, chrom) if known."""
     m = chrom.tour.shape[0]
     tour = chrom.tour
-    legs = leg_times(problem, chrom)
+    legs = leg_times(problem, chrom) if legs is None else legs
     direct = direct_times(problem, chrom.task)
     pos = jnp.arange(m)
     a, b = pos[:, None], pos[None, :]
@@ -71,8 +71,7 @@ def reverse(chrom: Chromosome, a, b) -> Chromosome:
     new_tour = tour[jnp.where(inside, a + b - pos, pos)]
     # Offsets by task id: the task at old position p in (a, b] now leaves toward the task that
     # was at p - 1, over the old leg p - 1 -> p backwards; tour[a - 1] and tour[a] get new legs.
-    where = jnp.zeros(m, jnp.int32).at[tour].set(pos)  # old position of each task id
-    p = where
+    p = jnp.zeros(m, jnp.int32).at[tour].set(pos)  # old position of each task id
     carried = (p > a) & (p <= b)
     fresh = (p == a) | (p == (a - 1) % m)
     source = tour[jnp.maximum(p - 1, 0)]
@@ -89,11 +88,11 @@ def improve(problem: Problem, chrom: Chromosome, passes: int) -> Chromosome:
         return chrom  # with three tasks or fewer every tour is the same cycle
 
     def one(_, c):
-        g = gains(problem, c)
-        k = jnp.argmax(g.reshape(-1))
+        legs = leg_times(problem, c)
+        g = gains(problem, c, legs).reshape(-1)
+        k = jnp.argmax(g)
         a, b = k // m, k % m
-        total = jnp.sum(leg_times(problem, c))
-        do = g.reshape(-1)[k] > MIN_RELATIVE_GAIN * total
+        do = g[k] > MIN_RELATIVE_GAIN * jnp.sum(legs)
         moved = reverse(c, a, b)
         return jax.tree_util.tree_map(lambda x, y: jnp.where(do, x, y), moved, c)
 

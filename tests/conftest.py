@@ -12,3 +12,27 @@ CONFIGS = ROOT / "configs"
 @pytest.fixture(scope="session")
 def configs():
     return CONFIGS
+
+
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+
+def execute_notebook(path, monkeypatch):
+    """Run a notebook top to bottom with small settings (JAXBUMP_NOTEBOOK_SMALL=1); returns the
+    error outputs of its cells (none when it ran)."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    monkeypatch.setenv("JAXBUMP_NOTEBOOK_SMALL", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(path, as_version=4)
+    client = nbclient.NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+    )
+    client.execute()
+    return [
+        out
+        for cell in nb.cells
+        if cell.cell_type == "code"
+        for out in cell.get("outputs", [])
+        if out.get("output_type") == "error"
+    ]
