@@ -239,14 +239,15 @@ def figure(rows, path):
         for i, name in enumerate(names):
             sub = [r for r in rows if r["scene"] == name and r["preset"] == preset]
             x = [i + 0.2 * (j - (len(presets) - 1) / 2)] * len(sub)
-            y = [max(100 * r["gap"], 1e-4) for r in sub]
-            colors = [f"C{j}" if r["ok"] else "red" for r in sub]
-            ax.scatter(x, y, c=colors, s=18, label=preset if i == 0 else None, alpha=0.8)
+            for ok, marker in ((True, "o"), (False, "x")):
+                pts = [max(100 * r["gap"], 1e-4) for r in sub if r["ok"] == ok]
+                label = f"{preset}{'' if ok else ' (not ok)'}" if i == 0 else None
+                ax.scatter(x[: len(pts)], pts, c=f"C{j}", marker=marker, s=22, label=label)
     ax.set_yscale("log")
     ax.axhline(0.1, color="gray", ls=":", lw=1)
     ax.set_xticks(range(len(names)), names, rotation=20)
-    ax.set_ylabel("gap to the reference (%, 1e-4 = at it)")
-    ax.set_title("jaxbump quality: seeds per scene (red: not ok)")
+    ax.set_ylabel("gap to the reference (%; 1e-4: at it or below)")
+    ax.set_title("jaxbump quality, seeds 0-9 (x: not ok, i.e. collides or misses a point)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
