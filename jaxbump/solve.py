@@ -157,10 +157,9 @@ def solve(
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
     given = dict(seed=seed, population=population, generations=generations, **overrides)
     if resume is not None:
-        given = {
-            **checkpoint_lib.read_settings(resume),
-            **{k: v for k, v in given.items() if v is not None},
-        }
+        saved = checkpoint_lib.read_settings(resume)
+        _check_saved_settings(saved, settings(scene), resume)
+        given = {**saved, **{k: v for k, v in given.items() if v is not None}}
     s = settings(scene, **given)
     config = config_of(scene, s)
     if tour is not None:
@@ -292,6 +291,22 @@ def solve(
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     hist = History(**{f: np.concatenate(v) for f, v in hist.items()})
     return Solution(result, plan, check, hist, s, ga_result)
+
+
+def _check_saved_settings(saved: dict, base: Settings, folder) -> None:
+    """A checkpoint's settings must name every Settings field with a value of its type (they
+    are compared in full, with the scene's fingerprint, when the checkpoint is loaded)."""
+    for field in Settings._fields:
+        want = type(getattr(base, field))
+        value = saved.get(field)
+        ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            ok = True
+        if not ok:
+            raise checkpoint_lib.CheckpointError(
+                f"{checkpoint_lib.latest(folder)}: settings: {field}: expected "
+                f"{want.__name__}, got {value!r}"
+            )
 
 
 def _stack_candidates(candidates, state):

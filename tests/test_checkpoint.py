@@ -183,3 +183,13 @@ def test_fuzzed_checkpoints_load_or_are_refused(loader, killed, tmp_path_factory
         assert ck.state.population.tour.shape[0] == 40
     for p in folder.iterdir():
         os.remove(p)
+
+
+def test_settings_of_a_wrong_type_are_refused(configs, killed, tmp_path, capsys):
+    ck = _copy(killed, tmp_path / "ck")
+    meta_path = next(ck.glob("*.json"))
+    meta = json.loads(meta_path.read_text())
+    meta["settings"]["population"] = "forty"
+    meta_path.write_text(json.dumps(meta))
+    code, err = _resume(configs, ck, tmp_path, capsys)
+    assert code == 2 and "settings: population: expected int" in err, err
