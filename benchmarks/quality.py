@@ -27,6 +27,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from cli_args import parse_seeds, parse_sets  # noqa: E402  (benchmarks/, the script's folder)
 
 from jaxbump import generate, oracle, solve  # noqa: E402
 from jaxbump.scene import parse_scene  # noqa: E402
@@ -61,29 +62,6 @@ def scene_text(kind, seed, kw):
         return generate.free_space_scene(seed, **kw)
     # "clutter" and "hard"
     return generate.cluttered_scene(seed, **kw)
-
-
-def parse_seeds(text):
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
-
-
-def parse_sets(items):
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        for cast in (int, float):
-            try:
-                value = cast(value)
-                break
-            except ValueError:
-                pass
-        if value in ("true", "false"):
-            value = value == "true"
-        out[key] = value
-    return out
 
 
 def load_best():

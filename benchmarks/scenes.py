@@ -13,20 +13,15 @@ import json
 import statistics
 from pathlib import Path
 
+from cli_args import parse_seeds, parse_sets  # benchmarks/, the script's folder
+
 from jaxbump import load_scene, solve
-
-
-def seeds_arg(text):
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
 
 
 def main():
     here = Path(__file__).resolve().parents[1]
     parser = argparse.ArgumentParser()
-    parser.add_argument("--seeds", type=seeds_arg, default=list(range(5)))
+    parser.add_argument("--seeds", type=parse_seeds, default=list(range(5)))
     parser.add_argument(
         "--scenes", nargs="*", default=[str(here / "configs" / f"scene{i}.toml") for i in (1, 2, 3)]
     )
@@ -40,16 +35,7 @@ def main():
         help="override a [ga] key, e.g. --set encoding=paper (ints and floats are parsed)",
     )
     args = parser.parse_args()
-    overrides = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        for cast in (int, float):
-            try:
-                value = cast(value)
-                break
-            except ValueError:
-                pass
-        overrides[key] = value
+    overrides = parse_sets(args.set)
     rows = []
     for path in args.scenes:
         scene = load_scene(path)
