@@ -60,10 +60,20 @@ def bench(
     motion_samples: int | None = None,
     numpy_peer: bool = True,
     seed: int = 0,
+    devices: int = 1,
+    islands: int | None = None,
 ) -> dict:
-    """Measure; returns the figures as a dict (the keys `jaxbump bench --json` prints)."""
-    s = settings(scene, population=population, preset=preset, motion_samples=motion_samples)
-    config = config_of(scene, s)
+    """Measure; returns the figures as a dict (the keys `jaxbump bench --json` prints).
+    `devices`: the population sharded over this many devices (ga.GAConfig.devices)."""
+    s = settings(
+        scene,
+        population=population,
+        preset=preset,
+        motion_samples=motion_samples,
+        islands=islands,
+    )
+    config = config_of(scene, s)._replace(devices=devices)
+    ga.check_config(config)
     problem = make_problem(scene)
     params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, 10**9)
     never = jnp.int32(2**30)
@@ -82,7 +92,7 @@ def bench(
         length=generations,
     ).compile()
     evaluate = (
-        jax.jit(ga.evaluate_population, static_argnames="config")
+        jax.jit(ga.population_energy, static_argnames="config")
         .lower(problem, shape.population, config)
         .compile()
     )
@@ -117,7 +127,9 @@ def bench(
         "peak_rss_mb": None,
         "numpy_evaluations_per_s": None,
         "speedup_vs_numpy": None,
-        "devices": jax.device_count(),
+        "devices": devices,
+        "islands": s.islands,
+        "devices_visible": jax.device_count(),
         "platform": jax.devices()[0].platform,
     }
     peer_module = load_peer() if numpy_peer else None

@@ -1,4 +1,4 @@
-"""The command line: jaxbump solve | compare | plot | verify | export | show | bench."""
+"""The command line: jaxbump solve | sweep | compare | plot | verify | export | show | bench."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ from pathlib import Path
 
 from jaxbump.checker import SolutionError
 from jaxbump.checkpoint import CheckpointError
-from jaxbump.ga import MemoryNeeded
+from jaxbump.ga import ConfigError, MemoryNeeded
 from jaxbump.result import ResultError, load_result, write_atomic
 from jaxbump.scene import SceneError, load_scene
+from jaxbump.sweep import SweepError
 
 
 def _solve(args) -> int:
@@ -32,6 +33,8 @@ def _solve(args) -> int:
         checkpoint=args.checkpoint or args.resume,
         checkpoint_every=args.checkpoint_every,
         resume=args.resume,
+        devices=args.devices,
+        islands=args.islands,
     )
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
@@ -234,6 +237,25 @@ def _compare(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from jaxbump.sweep import load_spec, summary, sweep
+
+    spec = load_spec(args.spec)
+    rows = sweep(spec, args.out, progress=not args.quiet)
+    head = ("scene", "pc", "pm", "sigma", "feasible", "median tc", "best tc")
+    print("{:<16} {:>6} {:>6} {:>6} {:>9} {:>10} {:>9}".format(*head))
+    for g in summary(rows):
+        print(
+            f"{g['scene']:<16} {g['crossover_rate']:>6g} {g['mutation_rate']:>6g} "
+            f"{g['mutation_sigma']:>6g} {g['feasible']:>4}/{g['runs']:<4} "
+            f"{g['median_cycle_time']:>10.4f} {g['best_cycle_time']:>9.4f}"
+        )
+    batches = len({r["batch"] for r in rows})
+    print(f"{len(rows)} runs in {batches} compiled batch(es)")
+    print(f"wrote sweep.csv, sweep.png and runs/ in {args.out}")
+    return 0
+
+
 def _bench(args) -> int:
     from jaxbump.bench import bench
 
@@ -248,12 +270,15 @@ def _bench(args) -> int:
         preset=args.preset,
         motion_samples=args.motion_samples,
         numpy_peer=not args.no_numpy,
+        devices=args.devices,
+        islands=args.islands,
     )
     f = figures
     print(
         f"scene {f['scene']}: population {f['population']}, preset {f['preset']}, "
         f"motion_samples {f['motion_samples']}, {f['points_per_evaluation']} surface points "
-        f"per evaluation, {f['devices']} {f['platform']} device(s)"
+        f"per evaluation, islands {f['islands']}, population sharded over {f['devices']} of "
+        f"{f['devices_visible']} {f['platform']} device(s)"
     )
     print(f"  compile          {f['compile_s']:.2f} s (init, generation chunk, objective)")
     print(f"  objective        {f['evaluations_per_s']:,.0f} evaluations/s")
@@ -289,6 +314,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--variant", choices=VARIANTS, help="ga (default), ga+refine or memetic")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=1,
+        metavar="K",
+        help="shard the population over K devices (CPU: XLA_FLAGS="
+        "--xla_force_host_platform_device_count=K); default 1",
+    )
+    p.add_argument(
+        "--islands",
+        type=int,
+        metavar="I",
+        help="I islands with migration instead of one population (default: the scene's [ga])",
+    )
     p.add_argument("--checkpoint", metavar="DIR", help="save the GA state in DIR every few chunks")
     p.add_argument(
         "--checkpoint-every",
@@ -314,6 +353,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_compare)
+    p = sub.add_parser(
+        "sweep", help="many runs (scenes x seeds x rates) as few compiled programs; DIR/sweep.csv"
+    )
+    p.add_argument("spec", help="sweep spec (TOML: scenes, seeds, rates, [ga]; see README)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_sweep)
+
     p = sub.add_parser("plot", help="write the pictures of a result (surface, arm, tour, GIF)")
     p.add_argument("scene")
     p.add_argument("result")
@@ -352,6 +399,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intermediate", type=int, help="override the scene's r")
     p.add_argument("--link-samples", type=int, help="override the scene's link samples")
     p.add_argument("--no-numpy", action="store_true", help="skip the NumPy peer")
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=1,
+        metavar="K",
+        help="shard the population over K devices (CPU: XLA_FLAGS="
+        "--xla_force_host_platform_device_count=K); default 1",
+    )
+    p.add_argument(
+        "--islands",
+        type=int,
+        metavar="I",
+        help="I islands with migration instead of one population (default: the scene's [ga])",
+    )
     p.add_argument("--json", action="store_true", help="also print one JSON object, last line")
     p.set_defaults(func=_bench)
     p = sub.add_parser("show", help="load a scene and print a summary")
@@ -363,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
-    minimum["checkpoint_every"] = 1
+    minimum.update({"checkpoint_every": 1, "devices": 1, "islands": 1})
     minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2})
     for name, least in minimum.items():
         value = getattr(args, name, None)
@@ -381,6 +442,8 @@ def main(argv=None) -> int:
         OptionError,
         CheckpointError,
         MemoryNeeded,
+        ConfigError,
+        SweepError,
     ) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2

@@ -39,6 +39,9 @@ PRESETS = {
         "mutation_sigma": 0.0,
         "elbow_flip": False,
         "two_opt": 0,
+        "islands": 1,
+        "migration_every": 10,
+        "migrants": 2,
     },
     "default": {
         "encoding": "keyed",
@@ -51,6 +54,9 @@ PRESETS = {
         "mutation_sigma": 0.3,
         "elbow_flip": True,
         "two_opt": 2,
+        "islands": 1,
+        "migration_every": 10,
+        "migrants": 2,
     },
 }
 
@@ -86,6 +92,18 @@ class GAConfig(NamedTuple):
     fixed_tour:       every individual keeps the tour given to `init` (no inversion; Order
                       Crossover of equal tours is that tour): the GA over configurations only,
                       the decoupled approach the paper compares against.
+    islands:          1: one population, parents drawn from all of it (the paper). I > 1: the
+                      population is I islands of population / I individuals; selection and
+                      elitism stay inside an island, and every `migration_every` generations
+                      the best `migrants` of each island replace the worst of the next one
+                      (a ring). Independent islands keep several basins of a multimodal problem
+                      alive where one population converges on one.
+    devices:          the population axis is sharded over the first `devices` devices (a Mesh
+                      with the axis "pop"): every individual's variation runs where it lives and
+                      the evaluation is a shard_map, each device evaluating its own shard.
+                      Selection gathers parents across the shards (islands = 1) or, with
+                      islands a multiple of devices, within a device's islands. Changes where
+                      the numbers are computed, not the random draws (threefry is partitionable).
     """
 
     population: int
@@ -103,6 +121,51 @@ class GAConfig(NamedTuple):
     refine_top: int = 4
     refine_steps: int = 20
     fixed_tour: bool = False
+    islands: int = 1
+    migration_every: int = 10
+    migrants: int = 2
+    devices: int = 1
+
+
+class ConfigError(ValueError):
+    """Settings that do not fit together (the message says which and why)."""
+
+
+def check_config(config: GAConfig) -> None:
+    """Raise ConfigError for settings no population can have (called by `init`)."""
+    p, i, d = config.population, config.islands, config.devices
+    if i < 1 or p % i or p // i < 2:
+        raise ConfigError(
+            f"islands {i} must divide the population {p} into islands of 2 or more individuals"
+        )
+    if i > 1 and not 1 <= config.migrants < p // i:
+        raise ConfigError(
+            f"migrants {config.migrants} must be 1..{p // i - 1} (island size {p // i})"
+        )
+    if i > 1 and config.migration_every < 1:
+        raise ConfigError(f"migration_every must be >= 1, got {config.migration_every}")
+    if d < 1 or p % d:
+        raise ConfigError(f"devices {d} must divide the population {p}")
+    if d > 1 and len(jax.devices()) < d:
+        raise ConfigError(
+            f"devices {d}: this process sees {len(jax.devices())} "
+            f"{jax.devices()[0].platform.upper()} device(s) (on a CPU, "
+            f"XLA_FLAGS=--xla_force_host_platform_device_count={d} gives {d})"
+        )
+
+
+def mesh(config: GAConfig) -> jax.sharding.Mesh:
+    """The 1-D mesh ("pop",) over the first config.devices devices."""
+    return jax.sharding.Mesh(np.asarray(jax.devices()[: config.devices]), ("pop",))
+
+
+def shard(tree, config: GAConfig):
+    """Constrain every leaf's leading (population) axis to be split over the mesh (no-op on
+    one device)."""
+    if config.devices == 1:
+        return tree
+    spec = jax.sharding.NamedSharding(mesh(config), jax.sharding.PartitionSpec("pop"))
+    return jax.tree_util.tree_map(lambda x: jax.lax.with_sharding_constraint(x, spec), tree)
 
 
 class GAParams(NamedTuple):
@@ -197,8 +260,23 @@ def evaluate_population(problem: Problem, population: Chromosome, config: GAConf
     return jax.lax.map(energy, batched).reshape(-1)[:size]
 
 
+def population_energy(problem: Problem, population: Chromosome, config: GAConfig):
+    """(P,) search energies; with config.devices > 1 a shard_map, each device evaluating the
+    individuals of its own shard (`evaluate_population` on P / devices)."""
+    if config.devices > 1:
+        P = jax.sharding.PartitionSpec
+        energy = jax.shard_map(
+            partial(evaluate_population, config=config),
+            mesh=mesh(config),
+            in_specs=(P(), P("pop")),
+            out_specs=P("pop"),
+        )(problem, population)
+        return energy
+    return evaluate_population(problem, population, config)
+
+
 def _evaluate(problem, population, config):
-    energy = evaluate_population(problem, population, config)
+    energy = population_energy(problem, population, config)
     fitness = jnp.where(jnp.isfinite(energy) & (energy > 0), 1.0 / energy, 0.0)
     return energy, fitness
 
@@ -216,6 +294,7 @@ def init(
     With config.repair the task configurations are solved analytically from random proximal
     joints, so D starts near 0 (the analytic-IK initialization).
     """
+    check_config(config)
     key, key_pop = jax.random.split(key)
     keys = jax.random.split(key_pop, config.population)
     population = jax.vmap(chrom_lib.random_chromosome, in_axes=(0, None, None, None))(
@@ -231,6 +310,7 @@ def init(
     if seeds is not None:
         k = seeds.tour.shape[0]
         population = jax.tree_util.tree_map(lambda p, s: p.at[:k].set(s), population, seeds)
+    population = shard(population, config)
     energy, fitness = _evaluate(problem, population, config)
     i = jnp.argmin(energy)
     return GAState(
@@ -304,22 +384,26 @@ def _mutate(
 def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     """One generation. Returns (state, Metrics)."""
     key, key_select, key_cross, key_mutate = jax.random.split(state.key, 4)
-    size = config.population
-    pairs = (size + 1) // 2
-    if config.selection == "tournament":
-        parents = operators.tournament_selection(key_select, state.fitness, 2 * pairs, 3)
-    else:
-        parents = operators.roulette_selection(key_select, state.fitness, 2 * pairs)
-    mothers = take(state.population, parents[0::2])
-    fathers = take(state.population, parents[1::2])
+    size, num_islands = config.population, config.islands
+    island = size // num_islands
+    pairs = (island + 1) // 2
+    parents = _select(key_select, state.fitness, 2 * pairs, config)  # (islands, 2 pairs)
+    mothers = take(state.population, parents[:, 0::2].reshape(-1))
+    fathers = take(state.population, parents[:, 1::2].reshape(-1))
     kids1, kids2 = jax.vmap(_crossover_pair, in_axes=(0, 0, 0, None, None))(
-        jax.random.split(key_cross, pairs),
+        jax.random.split(key_cross, num_islands * pairs),
         mothers,
         fathers,
         params.crossover_rate,
         config.crossover == "blocks",
     )
-    children = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y])[:size], kids1, kids2)
+
+    def pair_up(x, y):  # each island's first children, then its second ones, island by island
+        x = x.reshape((num_islands, pairs) + x.shape[1:])
+        y = y.reshape((num_islands, pairs) + y.shape[1:])
+        return jnp.concatenate([x, y], axis=1)[:, :island].reshape((size,) + x.shape[2:])
+
+    children = shard(jax.tree_util.tree_map(pair_up, kids1, kids2), config)
     gene_lo, gene_hi = chrom_lib.gene_bounds(problem, config.num_intermediate, config.encoding)
     progress = jnp.minimum(state.generation / jnp.maximum(params.horizon, 1.0), 1.0)
     sigma = params.mutation_sigma * (1.0 - 0.9 * progress)
@@ -345,9 +429,10 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         )
     energy, fitness = _evaluate(problem, children, config)
     if config.elitism:
+        # the best k of each island's parents replace the worst k of its children
         k = config.elitism
-        elite = jnp.argsort(state.energy)[:k]
-        worst = jnp.argsort(-energy)[:k]
+        elite = _per_island(jnp.argsort, state.energy, k, config)
+        worst = _per_island(jnp.argsort, -energy, k, config)
         children = jax.tree_util.tree_map(
             lambda c, p: c.at[worst].set(p[elite]), children, state.population
         )
@@ -355,6 +440,9 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         fitness = fitness.at[worst].set(state.fitness[elite])
     if config.refine_every:
         children, energy, fitness = _memetic(problem, children, energy, fitness, state, config)
+    if num_islands > 1:
+        children, energy, fitness = _migrate(children, energy, fitness, state, config)
+    children, energy, fitness = shard((children, energy, fitness), config)
     i = jnp.argmin(energy)
     improved = energy[i] < state.best_energy
     best = jax.tree_util.tree_map(
@@ -383,6 +471,48 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         active=jnp.bool_(True),
     )
     return new_state, metrics
+
+
+def _select(key, fitness, num: int, config: GAConfig) -> jax.Array:
+    """(islands, num) parent indices into the population, each island's drawn from itself."""
+
+    def draw(key, fitness):
+        if config.selection == "tournament":
+            return operators.tournament_selection(key, fitness, num, 3)
+        return operators.roulette_selection(key, fitness, num)
+
+    if config.islands == 1:
+        return draw(key, fitness)[None]
+    island = config.population // config.islands
+    local = jax.vmap(draw)(
+        jax.random.split(key, config.islands), fitness.reshape(config.islands, island)
+    )
+    return local + (jnp.arange(config.islands, dtype=jnp.int32) * island)[:, None]
+
+
+def _per_island(order, values, k: int, config: GAConfig) -> jax.Array:
+    """(islands * k,) population indices: the first k of each island by `order` (argsort)."""
+    island = config.population // config.islands
+    first = order(values.reshape(config.islands, island), axis=1)[:, :k]
+    return (first + jnp.arange(config.islands, dtype=jnp.int32)[:, None] * island).reshape(-1)
+
+
+def _migrate(children, energy, fitness, state, config: GAConfig):
+    """Every config.migration_every generations the best config.migrants of island i replace
+    the worst of island i + 1 (mod islands), copies carried with their energy (a lax.cond:
+    the other generations skip it)."""
+    m = config.migrants
+
+    def move(args):
+        children, energy, fitness = args
+        best = _per_island(jnp.argsort, energy, m, config).reshape(config.islands, m)
+        src = jnp.roll(best, 1, axis=0).reshape(-1)  # island i + 1 receives island i's best
+        dst = _per_island(jnp.argsort, -energy, m, config)
+        children = jax.tree_util.tree_map(lambda c: c.at[dst].set(c[src]), children)
+        return children, energy.at[dst].set(energy[src]), fitness.at[dst].set(fitness[src])
+
+    due = (state.generation + 1) % config.migration_every == 0
+    return jax.lax.cond(due, move, lambda a: a, (children, energy, fitness))
 
 
 def refine_config(config: GAConfig):
@@ -420,7 +550,10 @@ def finished(state: GAState, max_generations, max_stall):
     return (state.generation >= max_generations) | (state.stall >= max_stall)
 
 
-def _chunk(state, problem, params, max_generations, max_stall, *, config, length):
+def chunk_generations(state, problem, params, max_generations, max_stall, *, config, length):
+    """`length` generations as one lax.scan (unjitted: `run_chunk` is its jit; sweep.py vmaps it
+    over runs). Returns (state, Metrics stacked over the chunk)."""
+
     def body(state, _):
         done = finished(state, max_generations, max_stall)
         new, metrics = step(state, problem, params, config)
@@ -430,7 +563,7 @@ def _chunk(state, problem, params, max_generations, max_stall, *, config, length
     return jax.lax.scan(body, state, None, length=length)
 
 
-run_chunk = jax.jit(_chunk, static_argnames=("config", "length"))
+run_chunk = jax.jit(chunk_generations, static_argnames=("config", "length"))
 run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termination are no-ops.
 
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""

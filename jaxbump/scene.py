@@ -208,6 +208,9 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "motion_samples": (integer(0, 64), None),
         "elbow_flip": (boolean, None),
         "two_opt": (integer(0, 1000), None),
+        "islands": (integer(1, 100_000), None),
+        "migration_every": (integer(1, 10_000_000), None),
+        "migrants": (integer(1, 10_000_000), None),
         # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),
@@ -285,6 +288,26 @@ class Scene:
             f"{self.link_samples} samples per link",
         ]
         return "\n".join(lines)
+
+
+def check_ga_table(table: dict, source: str, label: str = "ga.") -> dict:
+    """Validate the keys given in a [ga]-like table (a sweep's overrides) by the scene schema;
+    returns them normalized, without defaults. Raises SceneError."""
+    schema = _SCHEMA["ga"]
+    out = {}
+    for key, value in table.items():
+        if key not in schema:
+            hint = _closest(key, schema)
+            raise SceneError(
+                f"{source}: {label}{key}: unknown key"
+                + (f" (did you mean {hint!r}?)" if hint else "")
+            )
+
+        def fail(msg, key=key):
+            raise SceneError(f"{source}: {label}{key}: {msg}")
+
+        out[key] = schema[key][0](value, fail)
+    return out
 
 
 def load_scene(path) -> Scene:

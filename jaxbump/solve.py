@@ -50,6 +50,9 @@ class Settings(NamedTuple):
     mutation_sigma: float
     elbow_flip: bool
     two_opt: int
+    islands: int
+    migration_every: int
+    migrants: int
     variant: str
     refine_every: int
     refine_top: int
@@ -80,11 +83,14 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
         selection=s.selection,
         mutation=s.mutation,
         crossover=s.crossover,
-        elitism=min(s.elitism, s.population - 1),
+        elitism=min(s.elitism, s.population // s.islands - 1),
         repair=s.repair == "ik",
         motion_samples=s.motion_samples,
         elbow_flip=s.elbow_flip,
         two_opt=s.two_opt,
+        islands=s.islands,
+        migration_every=s.migration_every,
+        migrants=s.migrants,
         refine_every=s.refine_every if s.variant == "memetic" else 0,
         refine_top=s.refine_top,
         refine_steps=s.refine_steps,
@@ -142,6 +148,7 @@ def solve(
     checkpoint=None,
     checkpoint_every: int = 4,
     resume=None,
+    devices: int = 1,
     **overrides,
 ) -> Solution:
     """Solve a scene with the GA; every figure of the Result is from the exact checker or eq. 9.
@@ -152,6 +159,7 @@ def solve(
     (jaxbump/checkpoint.py). `resume` (a folder): continue from its newest checkpoint; the
     settings are the checkpoint's (any given here must equal them), and the Result equals that
     of an uninterrupted solve except `wall_time_s`, which adds the time spent before the stop.
+    `devices`: shard the population over this many devices (ga.GAConfig.devices).
     """
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
@@ -161,7 +169,8 @@ def solve(
         _check_saved_settings(saved, settings(scene), resume)
         given = {**saved, **{k: v for k, v in given.items() if v is not None}}
     s = settings(scene, **given)
-    config = config_of(scene, s)
+    config = config_of(scene, s)._replace(devices=devices)
+    ga.check_config(config)
     if tour is not None:
         ids = np.asarray(tour, int) - 1
         if sorted(ids.tolist()) != list(range(scene.num_tasks)):
@@ -254,21 +263,7 @@ def solve(
     if bar is not None:
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
-    energies = np.asarray(
-        jax.vmap(ga.search_energy, in_axes=(None, 0, None))(problem, pool, config)
-    )
-    order = np.argsort(energies, kind="stable")
-    order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
-    order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
-    chosen = None
-    for i in order[:NUM_CANDIDATES]:
-        plan = chrom_lib.decode(problem, ga.take(pool, i), s.encoding)
-        check = verify(scene, plan)
-        if chosen is None or (check.collision_free and not chosen[1].collision_free):
-            chosen = (plan, check, i)
-        if check.collision_free:
-            break
-    plan, check, index = chosen
+    plan, check, index = choose(scene, problem, config, pool)
     counts = dict(
         generations=total_generations,
         evaluations=s.population * (total_generations + s.runs),
@@ -291,6 +286,28 @@ def solve(
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     hist = History(**{f: np.concatenate(v) for f, v in hist.items()})
     return Solution(result, plan, check, hist, s, ga_result)
+
+
+_pool_energy = jax.jit(jax.vmap(ga.search_energy, in_axes=(None, 0, None)), static_argnums=2)
+
+
+def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):
+    """The plan a solve returns from its candidates `pool` (leading axis k): the distinct ones
+    in order of E, checked exactly until one is collision-free (at most NUM_CANDIDATES); if none
+    is, the lowest-E one. Returns (plan, Verification, index into pool)."""
+    energies = np.asarray(_pool_energy(problem, pool, config))
+    order = np.argsort(energies, kind="stable")
+    order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
+    order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
+    chosen = None
+    for i in order[:NUM_CANDIDATES]:
+        plan = chrom_lib.decode(problem, ga.take(pool, i), config.encoding)
+        check = verify(scene, plan)
+        if chosen is None or (check.collision_free and not chosen[1].collision_free):
+            chosen = (plan, check, i)
+        if check.collision_free:
+            break
+    return chosen
 
 
 def _check_saved_settings(saved: dict, base: Settings, folder) -> None:

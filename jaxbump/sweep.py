@@ -1,0 +1,468 @@
+"""`jaxbump sweep`: many GA runs (scenes x seeds x rates) as few compiled programs.
+
+A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, the same run
+`jaxbump solve` would make with that seed and those rates. Runs whose scenes give Problems of
+one shape and whose settings give one static GAConfig form a batch: its GA is `ga.init` and
+`ga.chunk_generations` vmapped over the runs (problems, keys, rates and generation limits are
+traced, so they batch), one compiled program per batch whatever the number of seeds and rates.
+A run that terminates early idles (no-op steps) until its batch is done. The candidates of
+every run are then checked by the exact checker as in `solve.choose`.
+
+    scenes = ["../configs/scene1.toml"]   # paths relative to the spec file
+    seeds = [0, 1]                        # or "0-9"
+    crossover_rate = [0.6, 0.9]           # optional lists; default: each scene's [ga] value
+    mutation_rate = [0.02, 0.05]
+    mutation_sigma = [0.3]
+    batch = 0                             # at most this many runs per program (0: no limit)
+    [ga]                                  # any [ga] key, for every run (not seed or the rates)
+    population = 200
+    generations = 100
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import itertools
+import math
+import time
+import tomllib
+from functools import partial
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump import ga
+from jaxbump.problem import make_problem
+from jaxbump.result import write_atomic
+from jaxbump.scene import Scene, SceneError, check_ga_table, load_scene
+from jaxbump.solve import NUM_CANDIDATES, choose, config_of, make_result, settings
+
+RATES = ("crossover_rate", "mutation_rate", "mutation_sigma")
+COLUMNS = (
+    "run",
+    "scene",
+    "seed",
+    "crossover_rate",
+    "mutation_rate",
+    "mutation_sigma",
+    "tour",
+    "cycle_time",
+    "objective",
+    "feasible",
+    "max_position_error",
+    "generations",
+    "wall_time_s",
+    "batch",
+    "batch_runs",
+    "result",
+)
+
+
+class SweepError(ValueError):
+    """A malformed sweep spec; the message is one line: `file: key: what is wrong`."""
+
+
+class SweepSpec(NamedTuple):
+    source: str
+    scenes: tuple[Scene, ...]
+    seeds: tuple[int, ...]
+    rates: dict  # rate name -> tuple of values, or None: each scene's own value
+    ga: dict  # [ga] overrides for every run
+    batch: int  # most runs per compiled program, 0: no limit
+
+
+class RunSpec(NamedTuple):
+    index: int
+    scene: Scene
+    seed: int
+    rates: dict  # rate name -> value, or None: the scene's
+
+
+def load_spec(path) -> SweepSpec:
+    """Read and validate a sweep spec. Raises SweepError (or SceneError for a named scene)."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise SweepError(f"{path}: cannot read file: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise SweepError(f"{path}: not UTF-8 text (byte {err.start})") from None
+    return parse_spec(text, str(path), path.parent)
+
+
+def _seeds(value, fail) -> tuple[int, ...]:
+    if isinstance(value, str):
+        from jaxbump.cli import OptionError, parse_seeds
+
+        try:
+            return tuple(parse_seeds(value))
+        except OptionError as err:
+            fail(str(err).removeprefix("--seeds: "))
+    if not isinstance(value, list) or not value:
+        fail("expected a non-empty list of integers or a range like '0-9'")
+    for v in value:
+        if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < 2**31:
+            fail(f"seeds must be integers in [0, 2^31), got {v!r}")
+    if len(set(value)) != len(value):
+        fail("seeds repeat")
+    return tuple(value)
+
+
+def _rate(value, fail, name) -> tuple[float, ...]:
+    if not isinstance(value, list) or not value:
+        fail("expected a non-empty list of numbers")
+    out = []
+    for v in value:
+        if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+            fail(f"expected finite numbers, got {v!r}")
+        if name != "mutation_sigma" and not 0.0 <= v <= 1.0:
+            fail(f"a probability must be in [0, 1], got {v}")
+        if name == "mutation_sigma" and v < 0.0:
+            fail(f"must be >= 0, got {v}")
+        out.append(float(v))
+    if len(set(out)) != len(out):
+        fail("values repeat")
+    return tuple(out)
+
+
+def parse_spec(text: str, source: str = "<string>", base=".") -> SweepSpec:
+    """Validate sweep TOML text; scene paths are relative to `base`."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SweepError(f"{source}: invalid TOML: {' '.join(str(err).split())}") from None
+
+    def failer(key):
+        def fail(msg):
+            raise SweepError(f"{source}: {key}: {msg}")
+
+        return fail
+
+    known = {"scenes", "seeds", "batch", "ga", *RATES}
+    for key in doc:
+        if key not in known:
+            raise SweepError(f"{source}: {key}: unknown key (expected {', '.join(sorted(known))})")
+    for key in ("scenes", "seeds"):
+        if key not in doc:
+            raise SweepError(f"{source}: {key}: missing required key")
+    names = doc["scenes"]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        failer("scenes")("expected a non-empty list of scene file paths")
+    scenes = []
+    for name in names:
+        try:
+            scenes.append(load_scene(Path(base) / name))
+        except SceneError as err:
+            raise SweepError(f"{source}: scenes: {err}") from None
+    labels = [s.name for s in scenes]
+    if len(set(labels)) != len(labels):
+        failer("scenes")(f"two scenes have the same name ({', '.join(labels)})")
+    seeds = _seeds(doc["seeds"], failer("seeds"))
+    rates = {k: _rate(doc[k], failer(k), k) if k in doc else None for k in RATES}
+    batch = doc.get("batch", 0)
+    if not isinstance(batch, int) or isinstance(batch, bool) or batch < 0:
+        failer("batch")(f"expected an integer >= 0, got {batch!r}")
+    table = doc.get("ga", {})
+    if not isinstance(table, dict):
+        failer("ga")("expected a table")
+    for key in ("seed", *RATES):
+        if key in table:
+            failer(f"ga.{key}")(f"set {key} at the top level of a sweep (a list), not in [ga]")
+    if table.get("variant") == "ga+refine":
+        failer("ga.variant")("a sweep runs 'ga' or 'memetic' (use compare for ga+refine)")
+    try:
+        overrides = check_ga_table(table, source, label="ga.")
+    except SceneError as err:
+        raise SweepError(str(err)) from None
+    for scene in scenes:
+        if scene.ga.get("variant") == "ga+refine" and "variant" not in overrides:
+            failer("scenes")(f"{scene.name}: variant 'ga+refine' cannot be swept (set ga.variant)")
+    return SweepSpec(source, tuple(scenes), seeds, rates, overrides, batch)
+
+
+def runs_of(spec: SweepSpec) -> list[RunSpec]:
+    """Every (scene, seed, rates) combination, scenes outermost, in a fixed order."""
+    axes = [spec.rates[k] or (None,) for k in RATES]
+    out = []
+    for scene, seed, values in itertools.product(spec.scenes, spec.seeds, itertools.product(*axes)):
+        rates = {k: v for k, v in zip(RATES, values, strict=True) if v is not None}
+        out.append(RunSpec(len(out), scene, seed, rates))
+    return out
+
+
+def _settings(run: RunSpec, spec: SweepSpec):
+    return settings(run.scene, **spec.ga, seed=run.seed, **run.rates)
+
+
+def _shape_key(problem) -> tuple:
+    return tuple((x.shape, str(x.dtype)) for x in jax.tree_util.tree_leaves(problem))
+
+
+def batches(spec: SweepSpec) -> list[list[RunSpec]]:
+    """Runs grouped into batches that share one compiled program: the same Problem shapes and
+    the same static settings (GAConfig, runs, seeding), at most spec.batch runs each."""
+    groups: dict = {}
+    for run in runs_of(spec):
+        s = _settings(run, spec)
+        config = config_of(run.scene, s)
+        ga.check_config(config)
+        key = (_shape_key(make_problem(run.scene)), config, s.runs, s.seeding_fraction)
+        groups.setdefault(key, []).append(run)
+    out = []
+    for runs in groups.values():
+        size = spec.batch or len(runs)
+        out += [runs[i : i + size] for i in range(0, len(runs), size)]
+    return out
+
+
+# -------------------------------------------------------------------------------------------
+# The batched GA: ga.init and ga.chunk_generations vmapped over runs.
+
+
+def _init_batch(keys, problems, seeds, *, config):
+    return jax.vmap(lambda k, p, s: ga.init(k, p, config, s))(keys, problems, seeds)
+
+
+def _chunk_batch(states, problems, params, max_gen, max_stall, *, config, length):
+    step = partial(ga.chunk_generations, config=config, length=length)
+    return jax.vmap(step)(states, problems, params, max_gen, max_stall)
+
+
+init_batch = jax.jit(_init_batch, static_argnames="config")
+chunk_batch = jax.jit(_chunk_batch, static_argnames=("config", "length"))
+_top_batch = jax.jit(jax.vmap(ga.top_individuals, in_axes=(0, None)), static_argnums=1)
+_split_batch = jax.jit(jax.vmap(jax.random.split))
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *trees)
+
+
+def _check_memory(states, problems, params, limits, config, chunk, size):
+    """MemoryNeeded before any generation when the batch's compiled chunk would not fit."""
+    lowered = chunk_batch.lower(states, problems, params, *limits, config=config, length=chunk)
+    m = lowered.compile().memory_analysis()
+    have = ga.available_memory()
+    if m is None or have is None:
+        return
+    need = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+    need -= m.alias_size_in_bytes
+    if need > 0.9 * have:
+        gib = 2.0**30
+        raise ga.MemoryNeeded(
+            f"a sweep batch of {size} runs x population {config.population} needs about "
+            f"{need / gib:.1f} GiB (XLA's estimate) and {have / gib:.1f} GiB are available: "
+            "set batch = N in the spec to run fewer runs per program"
+        )
+
+
+def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk=None):
+    """Solve the runs of one batch together. Returns (Results in the order of runs, wall s)."""
+    start = time.perf_counter()
+    sets = [_settings(r, spec) for r in runs]
+    s0 = sets[0]
+    config = config_of(runs[0].scene, s0)
+    ga.check_config(config)
+    problems = _stack([make_problem(r.scene) for r in runs])
+    params = _stack(
+        [
+            ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
+            for s in sets
+        ]
+    )
+    max_gen = jnp.asarray([s.generations for s in sets], jnp.int32)
+    max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
+    keys = jax.vmap(jax.random.key)(jnp.asarray([s.seed for s in sets], jnp.int32))
+    num_seeds = int(s0.seeding_fraction * s0.population)
+    seeds, candidates, total = None, [], np.zeros(len(runs), int)
+    for run in range(s0.runs):
+        pair = _split_batch(keys)  # as solve: key, key_run = split(key) per run
+        keys, run_keys = pair[:, 0], pair[:, 1]
+        states = init_batch(run_keys, problems, seeds, config=config)
+        if run == 0:
+            _check_memory(states, problems, params, (max_gen, max_stall), config, chunk, len(runs))
+        while not np.all(np.asarray(ga.finished(states, max_gen, max_stall))):
+            states, _ = chunk_batch(
+                states, problems, params, max_gen, max_stall, config=config, length=chunk
+            )
+            if on_chunk is not None:
+                on_chunk(run, np.asarray(states.generation))
+        total += np.asarray(states.generation)
+        candidates.append(_top_batch(states, 1))
+        if num_seeds > 0 and run + 1 < s0.runs:
+            seeds = _top_batch(states, num_seeds)
+    candidates.append(_top_batch(states, NUM_CANDIDATES))
+    pools = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=1), *candidates)
+    results = []
+    for b, (r, s) in enumerate(zip(runs, sets, strict=True)):
+        problem = jax.tree_util.tree_map(lambda x, b=b: x[b], problems)
+        pool = jax.tree_util.tree_map(lambda x, b=b: x[b], pools)
+        plan, check, _ = choose(r.scene, problem, config, pool)
+        info = {"variant": s.variant} if s.variant != "ga" else {}
+        if s.variant == "memetic":
+            info["refinement"] = (
+                f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
+            )
+        results.append(
+            (
+                make_result(
+                    r.scene,
+                    problem,
+                    plan,
+                    check,
+                    generations=int(total[b]),
+                    evaluations=s.population * (int(total[b]) + s.runs),
+                    seed=s.seed,
+                    wall_time_s=0.0,
+                    **info,
+                ),
+                s,
+            )
+        )
+    wall = time.perf_counter() - start
+    return [(dataclasses.replace(res, wall_time_s=round(wall, 3)), s) for res, s in results], wall
+
+
+def sweep(spec: SweepSpec, out, *, progress: bool = False, chunk: int = 25) -> list[dict]:
+    """Run every batch; write out/sweep.csv, out/runs/NNNN.json (each run's result, for
+    `jaxbump verify`) and out/sweep.png. Returns the rows of sweep.csv."""
+    out = Path(out)
+    groups = batches(spec)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        total = sum(_settings(b[0], spec).generations * _settings(b[0], spec).runs for b in groups)
+        bar = tqdm(total=total, desc="sweep", unit="gen", dynamic_ncols=True)
+    rows, done = [], 0
+    for number, runs in enumerate(groups):
+        s0 = _settings(runs[0], spec)
+
+        def on_chunk(run, generation, done=done, s0=s0, number=number, runs=runs):
+            bar.n = done + run * s0.generations + int(generation.max())
+            bar.set_postfix(batch=f"{number + 1}/{len(groups)}", runs=len(runs))
+            bar.refresh()
+
+        results, _ = run_batch(runs, spec, chunk=chunk, on_chunk=on_chunk if bar else None)
+        done += s0.generations * s0.runs
+        for r, (res, s) in zip(runs, results, strict=True):
+            name = f"runs/{r.index:04d}.json"
+            res.write(out / name)
+            rows.append(
+                {
+                    "run": r.index,
+                    "scene": r.scene.name,
+                    "seed": r.seed,
+                    "crossover_rate": s.crossover_rate,
+                    "mutation_rate": s.mutation_rate,
+                    "mutation_sigma": s.mutation_sigma,
+                    "tour": "-".join(map(str, res.tour)),
+                    "cycle_time": res.cycle_time,
+                    "objective": res.objective,
+                    "feasible": res.collision_free,
+                    "max_position_error": res.max_position_error,
+                    "generations": res.generations,
+                    "wall_time_s": res.wall_time_s,
+                    "batch": number,
+                    "batch_runs": len(runs),
+                    "result": name,
+                }
+            )
+    if bar is not None:
+        bar.n = bar.total
+        bar.close()
+    rows.sort(key=lambda row: row["run"])
+    write_atomic(out / "sweep.csv", to_csv(rows))
+    import matplotlib.pyplot as plt
+
+    fig = plot_sweep(rows)
+    fig.savefig(out / "sweep.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return rows
+
+
+def to_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    return buf.getvalue()
+
+
+def summary(rows: list[dict]) -> list[dict]:
+    """Per scene and rates: runs, feasible runs, median and best cycle time of feasible runs."""
+    groups: dict = {}
+    for row in rows:
+        key = (row["scene"], row["crossover_rate"], row["mutation_rate"], row["mutation_sigma"])
+        groups.setdefault(key, []).append(row)
+    out = []
+    for (scene, cr, mr, sigma), group in groups.items():
+        ok = [r["cycle_time"] for r in group if r["feasible"]]
+        out.append(
+            {
+                "scene": scene,
+                "crossover_rate": cr,
+                "mutation_rate": mr,
+                "mutation_sigma": sigma,
+                "runs": len(group),
+                "feasible": len(ok),
+                "median_cycle_time": float(np.median(ok)) if ok else math.nan,
+                "best_cycle_time": min(ok) if ok else math.nan,
+            }
+        )
+    return out
+
+
+def plot_sweep(rows: list[dict]):
+    """One panel per scene: every run's cycle time against its rates (filled: collision-free
+    by the exact checker, hollow: collides), the median of the feasible runs as a bar."""
+    import matplotlib.pyplot as plt
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(
+        1, len(scenes), figsize=(max(4.5, 1.2 * _num_rates(rows)) * len(scenes), 4), squeeze=False
+    )
+    for ax, scene in zip(axes[0], scenes, strict=True):
+        mine = [r for r in rows if r["scene"] == scene]
+        combos = list(
+            dict.fromkeys(
+                (r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) for r in mine
+            )
+        )
+        for i, combo in enumerate(combos):
+            group = [
+                r
+                for r in mine
+                if (r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) == combo
+            ]
+            jitter = np.linspace(-0.15, 0.15, len(group)) if len(group) > 1 else [0.0]
+            for dx, r in zip(jitter, group, strict=True):
+                ax.scatter(
+                    i + dx,
+                    r["cycle_time"],
+                    s=30,
+                    color="C0",
+                    facecolors="C0" if r["feasible"] else "none",
+                    zorder=3,
+                )
+            ok = [r["cycle_time"] for r in group if r["feasible"]]
+            if ok:
+                ax.hlines(np.median(ok), i - 0.3, i + 0.3, color="C3", lw=2, zorder=2)
+        ax.set_xticks(range(len(combos)))
+        ax.set_xticklabels([f"pc {c:g}\npm {m:g}\nσ {g:g}" for c, m, g in combos], fontsize=8)
+        ax.set_title(scene)
+        ax.set_ylabel("cycle time (s)")
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("sweep: cycle time per run (filled: collision-free; red: median of those)")
+    fig.tight_layout()
+    return fig
+
+
+def _num_rates(rows) -> int:
+    return len({(r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) for r in rows})

@@ -1,0 +1,104 @@
+"""jaxbump sweep (jaxbump/sweep.py): seeds x rates as one compiled program, each run the same
+run `solve` makes, every row backed by a result file the exact checker accepts."""
+
+import csv
+
+import pytest
+
+from jaxbump import load_result, load_scene, verify
+from jaxbump import sweep as sweep_lib
+from jaxbump.cli import main
+from jaxbump.solve import solve
+
+SMALL = "[ga]\npopulation = 64\ngenerations = 20\nstall_generations = 20\nruns = 1\n"
+
+
+def spec_text(configs, body):
+    return f'scenes = ["{configs / "scene1.toml"}"]\n' + body
+
+
+def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + SMALL))
+    before = sweep_lib.chunk_batch._cache_size()
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert sweep_lib.chunk_batch._cache_size() == before + 1  # one program for the 4 runs
+    assert "4 runs in 1 compiled batch" in capsys.readouterr().out
+    with open(tmp_path / "out" / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(int(r["seed"]), float(r["mutation_rate"])) for r in rows] == [
+        (0, 0.02),
+        (0, 0.08),
+        (1, 0.02),
+        (1, 0.08),
+    ]
+    assert list(rows[0]) == list(sweep_lib.COLUMNS)
+    assert {r["batch"] for r in rows} == {"0"} and {r["batch_runs"] for r in rows} == {"4"}
+    assert (tmp_path / "out" / "sweep.png").stat().st_size > 10_000
+    scene = load_scene(configs / "scene1.toml")
+    for r in rows:
+        result = load_result(tmp_path / "out" / r["result"])
+        check = verify(scene, result)  # the exact checker agrees with the row
+        assert check.collision_free == (r["feasible"] == "True")
+        assert abs(check.max_position_error - float(r["max_position_error"])) < 1e-9
+        assert "-".join(map(str, result.tour)) == r["tour"]
+        assert float(r["cycle_time"]) == result.cycle_time
+    # A row is the run solve makes with that seed and those rates (same keys, same program
+    # vmapped: the same numbers).
+    ref = solve(
+        scene,
+        seed=1,
+        mutation_rate=0.08,
+        population=64,
+        generations=20,
+        stall_generations=20,
+        runs=1,
+    ).result
+    assert rows[3]["tour"] == "-".join(map(str, ref.tour))
+    assert float(rows[3]["cycle_time"]) == pytest.approx(ref.cycle_time, rel=1e-6)
+    assert int(rows[3]["generations"]) == ref.generations
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("seeds = [0]\nfoo = 1\n", "foo: unknown key"),
+        ("seeds = '0-x'\n", "seeds: expected e.g. 0-9"),
+        ("seeds = [0, 0]\n", "seeds: seeds repeat"),
+        ("seeds = [0]\nmutation_rate = [1.5]\n", "mutation_rate: a probability must be in [0, 1]"),
+        ("seeds = [0]\ncrossover_rate = []\n", "crossover_rate: expected a non-empty list"),
+        ("seeds = [0]\n[ga]\nseed = 3\n", "ga.seed: set seed at the top level"),
+        ("seeds = [0]\n[ga]\npopulaton = 3\n", "ga.populaton: unknown key (did you mean"),
+        ("seeds = [0]\n[ga]\npopulation = 10\nislands = 3\n", "islands 3 must divide"),
+        ("seeds = [0]\n[ga]\nvariant = 'ga+refine'\n", "ga.variant: a sweep runs"),
+        ("seeds = [0]\nbatch = -1\n", "batch: expected an integer >= 0"),
+        ("seeds = [0", "invalid TOML"),
+    ],
+)
+def test_malformed_specs_exit_2_with_one_line(configs, tmp_path, capsys, body, message):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(spec_text(configs, body))
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out" / "sweep.csv").exists()
+
+
+def test_a_missing_scene_is_named(tmp_path, capsys):
+    spec = tmp_path / "bad.toml"
+    spec.write_text('scenes = ["nope.toml"]\nseeds = [0]\n')
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
+    assert "scenes: " in capsys.readouterr().err
+
+
+def test_batches_group_by_shape_and_static_settings(configs, tmp_path):
+    text = (
+        f'scenes = ["{configs / "scene1.toml"}", "{configs / "scene2.toml"}"]\n'
+        "seeds = [0, 1, 2]\ncrossover_rate = [0.5, 0.9]\nbatch = 4\n"
+    )
+    spec = sweep_lib.parse_spec(text, "spec", tmp_path)
+    groups = sweep_lib.batches(spec)
+    # two scenes of different shapes: 6 runs each, at most 4 per program
+    assert sorted(len(g) for g in groups) == [2, 2, 4, 4]
+    assert all(len({r.scene.name for r in g}) == 1 for g in groups)
+    assert sorted(r.index for g in groups for r in g) == list(range(12))
