@@ -13,6 +13,7 @@ from jaxbump.checkpoint import CheckpointError
 from jaxbump.ga import ConfigError, MemoryNeeded
 from jaxbump.result import ResultError, load_result, write_atomic
 from jaxbump.scene import SceneError, load_scene
+from jaxbump.solve import ObjectiveError
 from jaxbump.sweep import SweepError
 
 
@@ -447,6 +448,9 @@ def main(argv=None) -> int:
     ) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2
+    except ObjectiveError as err:  # a numerical failure, not bad input: exit 1, one line
+        print(f"jaxbump: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("jaxbump: interrupted", file=sys.stderr)
         return 130

@@ -34,11 +34,18 @@ def _is_number(x):
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+_FLOAT32_TINY = float(np.finfo(np.float32).tiny)
+
+
 def _finite(x, fail):
     if not _is_number(x):
         fail(f"expected a number, got {_describe(x)}")
     if not math.isfinite(x):
         fail(f"must be finite, got {x}")
+    if abs(x) > _FLOAT32_MAX or 0 < abs(x) < _FLOAT32_TINY:
+        # the solver computes in float32: such a number would become inf or lose its precision
+        fail(f"{x} is outside the float32 range the solver computes in (1.2e-38 to 3.4e38)")
     return float(x)
 
 

@@ -24,6 +24,35 @@ from jaxbump.problem import Plan, make_problem
 from jaxbump.result import Result
 from jaxbump.scene import Scene
 
+
+class ObjectiveError(RuntimeError):
+    """The objective of the best plan is NaN or infinite; nothing is written. The message names
+    the term."""
+
+
+def check_objective(scene: Scene, problem, plan: Plan, config: ga.GAConfig, where: str):
+    """Raise ObjectiveError naming every term of E that is not finite for `plan`."""
+    t = objective.terms(problem, plan)
+    values = [
+        ("cycle time tc (eq. 7)", t.cycle_time),
+        ("Flat (eq. 5)", t.flatness),
+        ("position error D (eq. 8)", t.position_error),
+    ]
+    if config.motion_samples:
+        values.append(
+            ("motion Flat", objective.motion_flatness(problem, plan, config.motion_samples))
+        )
+    bad = [f"{name} = {float(v)}" for name, v in values if not np.isfinite(float(v))]
+    if not bad and np.isfinite(float(t.energy)):
+        return
+    if not bad:
+        bad = [f"E (eq. 9) = {float(t.energy)} (the weighted sum overflows)"]
+    raise ObjectiveError(
+        f"{scene.name}: the objective is not finite {where}: {', '.join(bad)}; no result written "
+        "(look for extreme magnitudes in the scene: joint_velocity, link_lengths, size)"
+    )
+
+
 # Distinct candidates checked exactly, best E first, until one is collision-free.
 NUM_CANDIDATES = 32
 
@@ -222,6 +251,10 @@ def solve(
             for f in ("best_energy", "mean_energy", "cycle_time"):
                 hist[f].append(np.asarray(getattr(metrics, f))[active])
             mark[:] = [int(state.generation), now, mark[2] + 1]
+            if not np.isfinite(float(state.best_energy)):
+                plan = chrom_lib.decode(problem, state.best, config.encoding)
+                where = f"for every individual (run {run + 1}, generation {mark[0]})"
+                check_objective(scene, problem, plan, config, where)
             if bar_update is not None:
                 bar_update(state, metrics)
             if checkpoint is not None and mark[2] % checkpoint_every == 0:
@@ -264,6 +297,7 @@ def solve(
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
     plan, check, index = choose(scene, problem, config, pool)
+    check_objective(scene, problem, plan, config, "for the plan found")
     counts = dict(
         generations=total_generations,
         evaluations=s.population * (total_generations + s.runs),
@@ -282,6 +316,7 @@ def solve(
         info["refinement"] = (
             f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
         )
+    check_objective(scene, problem, plan, config._replace(motion_samples=0), "after refinement")
     wall = time.perf_counter() - start
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     hist = History(**{f: np.concatenate(v) for f, v in hist.items()})

@@ -40,7 +40,14 @@ from jaxbump import ga
 from jaxbump.problem import make_problem
 from jaxbump.result import write_atomic
 from jaxbump.scene import Scene, SceneError, check_ga_table, load_scene
-from jaxbump.solve import NUM_CANDIDATES, choose, config_of, make_result, settings
+from jaxbump.solve import (
+    NUM_CANDIDATES,
+    check_objective,
+    choose,
+    config_of,
+    make_result,
+    settings,
+)
 
 RATES = ("crossover_rate", "mutation_rate", "mutation_sigma")
 COLUMNS = (
@@ -303,6 +310,8 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
         problem = jax.tree_util.tree_map(lambda x, b=b: x[b], problems)
         pool = jax.tree_util.tree_map(lambda x, b=b: x[b], pools)
         plan, check, _ = choose(r.scene, problem, config, pool)
+        where = f"for run {r.index} (seed {r.seed}, rates {s.crossover_rate:g}/{s.mutation_rate:g})"
+        check_objective(r.scene, problem, plan, config, where)
         info = {"variant": s.variant} if s.variant != "ga" else {}
         if s.variant == "memetic":
             info["refinement"] = (

@@ -53,6 +53,8 @@ DEFECTS = [
     (_sub("size = 20.0", 'size = "20"'), "workspace.size", "number"),
     (_sub("size = 20.0", "size = -1.0"), "workspace.size", "> 0"),
     (_sub("size = 20.0", "size = nan"), "workspace.size", "finite"),
+    (_sub("size = 20.0", "size = 1e39"), "workspace.size", "float32 range"),
+    (_sub("joint_velocity = 0.6", "joint_velocity = 1e-39"), "robot.joint_velocity", "float32"),
     (
         _sub("link_lengths = [2.5, 2.5, 2.5]", "link_lengths = [2.5, 0.0, 2.5]"),
         "robot.link_lengths",

@@ -1,0 +1,38 @@
+"""A solve whose objective turns NaN or infinite stops with one line naming the term and
+writes nothing (issue 9). The NaN is injected into one term of eq. 9 at trace time; the
+population sizes are unique to this file so that no program compiled elsewhere is reused, and
+the search is the plain one (no motion samples, no 2-opt) to keep the compiles short."""
+
+import numpy as np
+import pytest
+
+from jaxbump import load_scene, objective
+from jaxbump.cli import main
+from jaxbump.solve import ObjectiveError, solve
+
+PLAIN = "\nmotion_samples = 0\ntwo_opt = 0\nruns = 1\n"
+
+
+def test_a_nan_term_stops_the_solve_and_is_named(configs, monkeypatch):
+    scene = load_scene(configs / "scene1.toml")
+    real = objective.position_error
+    monkeypatch.setattr(objective, "position_error", lambda p, plan: real(p, plan) * np.nan)
+    with pytest.raises(ObjectiveError) as info:
+        solve(scene, population=34, generations=30, runs=1, motion_samples=0, two_opt=0)
+    msg = str(info.value)
+    assert "position error D (eq. 8) = nan" in msg
+    assert "for every individual (run 1, generation 25)" in msg
+    assert "cycle time" not in msg and "Flat" not in msg  # the finite terms are not blamed
+
+
+def test_the_cli_exits_1_with_one_line_and_writes_nothing(configs, tmp_path, monkeypatch, capsys):
+    scene = tmp_path / "scene.toml"
+    scene.write_text((configs / "scene1.toml").read_text() + PLAIN)
+    real = objective.flatness
+    monkeypatch.setattr(objective, "flatness", lambda p, plan: real(p, plan) + np.inf)
+    out = tmp_path / "out"
+    argv = ["solve", str(scene), "--out", str(out), "--quiet"]
+    assert main([*argv, "--population", "38", "--generations", "30"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Flat (eq. 5) = inf" in err[0] and "no result written" in err[0]
+    assert not out.exists()
