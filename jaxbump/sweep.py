@@ -1,7 +1,9 @@
 """`jaxbump sweep`: many GA runs (scenes x seeds x rates) as few compiled programs.
 
-A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, the same run
-`jaxbump solve` would make with that seed and those rates. Runs whose scenes give Problems of
+A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, with the keys
+and random draws `jaxbump solve` makes for that seed and those rates (the batched program rounds
+float32 in another order, so after many generations a run's plan is not bit for bit solve's;
+README "Sweeps"). Runs whose scenes give Problems of
 one shape and whose settings give one static GAConfig form a batch: its GA is `ga.init` and
 `ga.chunk_generations` vmapped over the runs (problems, keys, rates and generation limits are
 traced, so they batch), one compiled program per batch whatever the number of seeds and rates.
@@ -268,14 +270,32 @@ def _check_memory(states, problems, params, limits, config, chunk, size):
         )
 
 
+def _next_keys(keys):
+    """As solve does per run: key, key_run = split(key), for every run of the batch."""
+    pair = _split_batch(keys)
+    return pair[:, 0], pair[:, 1]
+
+
+def _batch_inputs(runs: list[RunSpec], spec: SweepSpec):
+    sets = [_settings(r, spec) for r in runs]
+    config = config_of(runs[0].scene, sets[0])
+    ga.check_config(config)
+    problems = _stack([make_problem(r.scene) for r in runs])
+    keys = jax.vmap(jax.random.key)(jnp.asarray([s.seed for s in sets], jnp.int32))
+    return sets, config, problems, keys
+
+
+def initial_states(runs: list[RunSpec], spec: SweepSpec) -> ga.GAState:
+    """The first run's initial populations of a batch (GAState with a leading run axis)."""
+    _, config, problems, keys = _batch_inputs(runs, spec)
+    return init_batch(_next_keys(keys)[1], problems, None, config=config)
+
+
 def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk=None):
     """Solve the runs of one batch together. Returns (Results in the order of runs, wall s)."""
     start = time.perf_counter()
-    sets = [_settings(r, spec) for r in runs]
+    sets, config, problems, keys = _batch_inputs(runs, spec)
     s0 = sets[0]
-    config = config_of(runs[0].scene, s0)
-    ga.check_config(config)
-    problems = _stack([make_problem(r.scene) for r in runs])
     params = _stack(
         [
             ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
@@ -284,12 +304,10 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     )
     max_gen = jnp.asarray([s.generations for s in sets], jnp.int32)
     max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
-    keys = jax.vmap(jax.random.key)(jnp.asarray([s.seed for s in sets], jnp.int32))
     num_seeds = int(s0.seeding_fraction * s0.population)
     seeds, candidates, total = None, [], np.zeros(len(runs), int)
     for run in range(s0.runs):
-        pair = _split_batch(keys)  # as solve: key, key_run = split(key) per run
-        keys, run_keys = pair[:, 0], pair[:, 1]
+        keys, run_keys = _next_keys(keys)
         states = init_batch(run_keys, problems, seeds, config=config)
         if run == 0:
             _check_memory(states, problems, params, (max_gen, max_stall), config, chunk, len(runs))
