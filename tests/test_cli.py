@@ -73,7 +73,11 @@ def test_bad_result_exits_2(configs, tmp_path):
 def test_every_subcommand_has_help(capsys):
     import pytest
 
-    for cmd in ("solve", "verify", "export", "show"):
+    from jaxbump.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert set(sub.choices) >= {"solve", "sweep", "compare", "plot", "verify", "export", "bench"}
+    for cmd in sub.choices:
         with pytest.raises(SystemExit) as info:
             main([cmd, "--help"])
         assert info.value.code == 0
