@@ -265,13 +265,12 @@ def population_energy(problem: Problem, population: Chromosome, config: GAConfig
     individuals of its own shard (`evaluate_population` on P / devices)."""
     if config.devices > 1:
         P = jax.sharding.PartitionSpec
-        energy = jax.shard_map(
+        return jax.shard_map(
             partial(evaluate_population, config=config),
             mesh=mesh(config),
             in_specs=(P(), P("pop")),
             out_specs=P("pop"),
         )(problem, population)
-        return energy
     return evaluate_population(problem, population, config)
 
 
@@ -591,13 +590,20 @@ def memory_needed(problem: Problem, config: GAConfig, chunk: int, tour=None) -> 
         m = lowered.compile().memory_analysis()
         if m is None:
             return 0
-        stats.append(
-            m.argument_size_in_bytes
-            + m.output_size_in_bytes
-            + m.temp_size_in_bytes
-            - m.alias_size_in_bytes
-        )
+        stats.append(program_bytes(m))
     return max(stats)
+
+
+def program_bytes(memory_analysis) -> int:
+    """Bytes a compiled program needs by XLA's account (`Compiled.memory_analysis()`):
+    arguments, outputs and temporaries, less what outputs share with arguments."""
+    m = memory_analysis
+    return (
+        m.argument_size_in_bytes
+        + m.output_size_in_bytes
+        + m.temp_size_in_bytes
+        - m.alias_size_in_bytes
+    )
 
 
 def available_memory() -> int | None:

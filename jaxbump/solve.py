@@ -312,11 +312,12 @@ def solve(
         plan, check, info["refinement"] = _final_refine(
             scene, problem, config, s, ga.take(pool, index), plan, check
         )
+        eq9 = config._replace(motion_samples=0)  # the refined plan is judged by eq. 9
+        check_objective(scene, problem, plan, eq9, "after refinement")
     elif s.variant == "memetic":
         info["refinement"] = (
             f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
         )
-    check_objective(scene, problem, plan, config._replace(motion_samples=0), "after refinement")
     wall = time.perf_counter() - start
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     hist = History(**{f: np.concatenate(v) for f, v in hist.items()})

@@ -259,8 +259,7 @@ def _check_memory(states, problems, params, limits, config, chunk, size):
     have = ga.available_memory()
     if m is None or have is None:
         return
-    need = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
-    need -= m.alias_size_in_bytes
+    need = ga.program_bytes(m)
     if need > 0.9 * have:
         gib = 2.0**30
         raise ga.MemoryNeeded(
