@@ -315,9 +315,7 @@ def solve(
         eq9 = config._replace(motion_samples=0)  # the refined plan is judged by eq. 9
         check_objective(scene, problem, plan, eq9, "after refinement")
     elif s.variant == "memetic":
-        info["refinement"] = (
-            f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
-        )
+        info.update(memetic_info(s))
     wall = time.perf_counter() - start
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     hist = History(**{f: np.concatenate(v) for f, v in hist.items()})
@@ -344,6 +342,14 @@ def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):
         if check.collision_free:
             break
     return chosen
+
+
+def memetic_info(s: Settings) -> dict:
+    """What a memetic Result says about its refinement."""
+    return {
+        "variant": "memetic",
+        "refinement": f"memetic: best {s.refine_top} refined every {s.refine_every} generations",
+    }
 
 
 def _check_saved_settings(saved: dict, base: Settings, folder) -> None:

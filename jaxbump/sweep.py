@@ -48,6 +48,7 @@ from jaxbump.solve import (
     choose,
     config_of,
     make_result,
+    memetic_info,
     settings,
 )
 
@@ -329,11 +330,7 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
         plan, check, _ = choose(r.scene, problem, config, pool)
         where = f"for run {r.index} (seed {r.seed}, rates {s.crossover_rate:g}/{s.mutation_rate:g})"
         check_objective(r.scene, problem, plan, config, where)
-        info = {"variant": s.variant} if s.variant != "ga" else {}
-        if s.variant == "memetic":
-            info["refinement"] = (
-                f"memetic: best {s.refine_top} refined every {s.refine_every} generations"
-            )
+        info = memetic_info(s) if s.variant == "memetic" else {}
         results.append(
             (
                 make_result(
