@@ -300,6 +300,24 @@ def _bench(args) -> int:
     return 0
 
 
+def _add_parallel_options(p) -> None:
+    """--devices and --islands (solve and bench)."""
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=1,
+        metavar="K",
+        help="shard the population over K devices (CPU: XLA_FLAGS="
+        "--xla_force_host_platform_device_count=K); default 1",
+    )
+    p.add_argument(
+        "--islands",
+        type=int,
+        metavar="I",
+        help="I islands with migration instead of one population (default: the scene's [ga])",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxbump",
@@ -315,20 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--variant", choices=VARIANTS, help="ga (default), ga+refine or memetic")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--devices",
-        type=int,
-        default=1,
-        metavar="K",
-        help="shard the population over K devices (CPU: XLA_FLAGS="
-        "--xla_force_host_platform_device_count=K); default 1",
-    )
-    p.add_argument(
-        "--islands",
-        type=int,
-        metavar="I",
-        help="I islands with migration instead of one population (default: the scene's [ga])",
-    )
+    _add_parallel_options(p)
     p.add_argument("--checkpoint", metavar="DIR", help="save the GA state in DIR every few chunks")
     p.add_argument(
         "--checkpoint-every",
@@ -400,20 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intermediate", type=int, help="override the scene's r")
     p.add_argument("--link-samples", type=int, help="override the scene's link samples")
     p.add_argument("--no-numpy", action="store_true", help="skip the NumPy peer")
-    p.add_argument(
-        "--devices",
-        type=int,
-        default=1,
-        metavar="K",
-        help="shard the population over K devices (CPU: XLA_FLAGS="
-        "--xla_force_host_platform_device_count=K); default 1",
-    )
-    p.add_argument(
-        "--islands",
-        type=int,
-        metavar="I",
-        help="I islands with migration instead of one population (default: the scene's [ga])",
-    )
+    _add_parallel_options(p)
     p.add_argument("--json", action="store_true", help="also print one JSON object, last line")
     p.set_defaults(func=_bench)
     p = sub.add_parser("show", help="load a scene and print a summary")
