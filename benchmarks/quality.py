@@ -1,17 +1,20 @@
 """Solution quality against the exact optimum (two-link free space) or the best known (cluttered).
 
     python benchmarks/quality.py [--seeds 0-9] [--presets paper,default] [--sets free2,clutter]
-                                 [--set KEY=VALUE ...] [--out docs/quality]
+                                 [--set KEY=VALUE ...] [--out docs/quality] [--schema-weights]
     python benchmarks/quality.py --long [--sets clutter] [--seeds 0-1] [--again]
                                         # long runs for the best known (where none is yet)
 
 Scenes are generated from fixed seeds (jaxbump.generate) and written to OUT/scenes/. For each
 scene, preset and seed: the cycle time, its gap to the reference, whether the plan is ok
 (collision-free by the exact checker, max position error <= 1e-3 of the workspace size), and
-the wall time. References: jaxbump.oracle.two_link_optimum for "free2"; for "clutter" the best
-ok cycle time in benchmarks/quality_best_known.json (from --long runs), lowered whenever a run
-here finds better (the file is then updated and says so). OUT gets quality.csv (one row a run,
-written as it goes), quality.md (the summary table) and quality.png.
+the wall time. `--schema-weights` drops each scene's [objective] weights, so the schema's
+defaults [0.4, 0.3, 0.3] apply (a scene written without an [objective] table); rows then say
+weights "schema". The set "paper" is the shipped configs/scene1-3.toml. References:
+jaxbump.oracle.two_link_optimum for "free2"; for "clutter" and "paper" the best ok cycle time
+in benchmarks/quality_best_known.json (from --long runs or other verified runs), lowered
+whenever a run here finds better (the file is then updated and says so). OUT gets quality.csv
+(one row a run, written as it goes), quality.md (the summary table) and quality.png.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ SCENES = {
         (201, dict(num_joints=3, num_tasks=6, num_obstacles=4)),
         (203, dict(num_joints=4, num_tasks=6, num_obstacles=4)),
     ],
+    # The paper's scenes as shipped (configs/), best known in quality_best_known.json.
+    "paper": [("scene1", {}), ("scene2", {}), ("scene3", {})],
     # Not in the default sets: no run has found a collision-free plan (README, "Solution
     # quality"): two long runs (population 1000, ga+refine) ended at 34.1 and 34.5 s, colliding.
     "hard": [
@@ -58,6 +63,8 @@ LONG = dict(population=1000, generations=1000, stall_generations=200, runs=2, va
 
 
 def scene_text(kind, seed, kw):
+    if kind == "paper":
+        return (HERE.parent / "configs" / f"{seed}.toml").read_text()
     if kind == "free2":
         return generate.free_space_scene(seed, **kw)
     # "clutter" and "hard"
@@ -81,6 +88,9 @@ def main():
     parser.add_argument("--out", default=str(HERE.parent / "docs" / "quality"))
     parser.add_argument("--long", action="store_true", help="long runs for the best known")
     parser.add_argument("--again", action="store_true", help="--long also where one is known")
+    parser.add_argument(
+        "--schema-weights", action="store_true", help="drop the scenes' weights (schema defaults)"
+    )
     args = parser.parse_args()
     overrides = parse_sets(args.set)
     out = Path(args.out)
@@ -90,6 +100,10 @@ def main():
     for kind in args.sets.split(","):
         for seed, kw in SCENES[kind]:
             text = scene_text(kind, seed, kw)
+            if args.schema_weights:
+                text = "\n".join(
+                    line for line in text.splitlines() if not line.startswith("weights =")
+                )
             scene = parse_scene(text, source=kind)
             (out / "scenes" / f"{scene.name}.toml").write_text(text)
             if kind == "free2":
@@ -116,11 +130,14 @@ def main():
         return
 
     rows = []
-    path = out / ("quality.csv" if not overrides else "quality_overrides.csv")
+    weights = "schema" if args.schema_weights else "scene"
+    tag = "" if not args.schema_weights else "_schema_weights"
+    path = out / (f"quality{tag}.csv" if not overrides else f"quality{tag}_overrides.csv")
     fields = [
         "set",
         "scene",
         "preset",
+        "weights",
         "seed",
         "cycle_time",
         "reference",
@@ -149,6 +166,7 @@ def main():
                         set=kind,
                         scene=scene.name,
                         preset=preset,
+                        weights=weights,
                         seed=seed,
                         cycle_time=r.cycle_time,
                         reference=ref,
@@ -179,8 +197,8 @@ def main():
     table = summary(rows)
     print(table)
     if not overrides:
-        (out / "quality.md").write_text(table + "\n")
-        figure(rows, out / "quality.png")
+        (out / f"quality{tag}.md").write_text(table + "\n")
+        figure(rows, out / f"quality{tag}.png")
 
 
 def _lower(best, name, cycle_time, ok, source) -> bool:

@@ -32,7 +32,7 @@ from jaxbump.chromosome import Chromosome
 from jaxbump.ga import GAState
 
 FORMAT = "jaxbump-checkpoint"
-VERSION = 1
+VERSION = 2
 _NAME = re.compile(r"^ckpt-(\d{6})\.json$")
 
 
@@ -77,10 +77,21 @@ def fingerprint(problem, settings, tour=None) -> str:
     return h.hexdigest()
 
 
+_STATE_ARRAYS = (
+    "fitness",
+    "energy",
+    "violation",
+    "best_energy",
+    "best_violation",
+    "generation",
+    "stall",
+)
+
+
 def _arrays(ck: Checkpoint) -> dict[str, np.ndarray]:
     out = {}
     state = ck.state
-    for field in ("fitness", "energy", "best_energy", "generation", "stall"):
+    for field in _STATE_ARRAYS:
         out[f"state.{field}"] = np.asarray(getattr(state, field))
     for part in ("population", "best"):
         for field in Chromosome._fields:
@@ -266,8 +277,10 @@ def load(folder, *, problem, settings, template: GAState, tour=None) -> Checkpoi
         population=chromosome("state.population", t.population),
         fitness=jnp.asarray(get("state.fitness", t.fitness.shape, t.fitness.dtype)),
         energy=jnp.asarray(get("state.energy", t.energy.shape, t.energy.dtype)),
+        violation=jnp.asarray(get("state.violation", t.violation.shape, t.violation.dtype)),
         best=chromosome("state.best", t.best),
         best_energy=jnp.asarray(get("state.best_energy", (), t.best_energy.dtype)),
+        best_violation=jnp.asarray(get("state.best_violation", (), t.best_violation.dtype)),
         generation=jnp.asarray(get("state.generation", (), np.int32)),
         stall=jnp.asarray(get("state.stall", (), np.int32)),
         key=state_key,

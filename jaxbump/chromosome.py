@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxbump import kinematics
+from jaxbump import kinematics, objective
 from jaxbump.problem import Plan, Problem
 
 # reach_task's tolerance (unit-square lengths): a tip this close to its task point is on it.
@@ -47,7 +47,7 @@ def offset_range(problem: Problem) -> jax.Array:
     return 0.25 * (problem.joint_hi - problem.joint_lo)
 
 
-def _in_limits(problem: Problem, theta):
+def in_limits(problem: Problem, theta):
     """Angles into the joint range: wrapped for continuous joints, clipped otherwise."""
     wrapped = kinematics.wrap_angle(theta, problem.joint_lo)
     clipped = jnp.clip(theta, problem.joint_lo, problem.joint_hi)
@@ -61,13 +61,11 @@ def decode(problem: Problem, chrom: Chromosome, encoding: str) -> Plan:
     if encoding != "keyed":
         raise ValueError(f"unknown encoding {encoding!r}")
     task = chrom.task[chrom.tour]  # (M, n) in tour order
-    nxt = jnp.roll(task, -1, axis=0)
-    delta = nxt - task
-    delta = jnp.where(problem.continuous, jnp.mod(delta + jnp.pi, 2 * jnp.pi) - jnp.pi, delta)
+    delta = objective.move_deltas(task, problem.continuous)
     r = chrom.inter.shape[-2]
     frac = (jnp.arange(1, r + 1, dtype=task.dtype) / (r + 1))[None, :, None]
     line = task[:, None, :] + frac * delta[:, None, :]
-    inter = _in_limits(problem, line + chrom.inter[chrom.tour])
+    inter = in_limits(problem, line + chrom.inter[chrom.tour])
     return Plan(chrom.tour, task, inter)
 
 

@@ -16,6 +16,15 @@ from jaxbump.scene import SceneError, load_scene
 from jaxbump.solve import ObjectiveError
 from jaxbump.sweep import SweepError
 
+# Exit codes: 0 a collision-free plan; 1 a numerical or internal failure; 2 bad input (scene,
+# result, options, memory); 3 the plan collides by the exact check (solve writes result.json,
+# marked so, and no trajectory.csv; export refuses it without --force).
+EXIT_COLLIDES = 3
+
+
+class CollidingPlan(RuntimeError):
+    """A result that collides by the exact check, where a collision-free one is needed."""
+
 
 def _solve(args) -> int:
     from jaxbump import export, plot
@@ -39,7 +48,11 @@ def _solve(args) -> int:
     )
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
-    write_atomic(out / "trajectory.csv", export.to_csv(export.trajectory(scene, sol.result)))
+    trajectory = out / "trajectory.csv"
+    if sol.result.collision_free:
+        write_atomic(trajectory, export.to_csv(export.trajectory(scene, sol.result)))
+    elif trajectory.exists():
+        trajectory.unlink()  # an earlier run's trajectory must not pass for this result's
     write_atomic(out / "history.csv", history_csv(sol.history))
     import matplotlib.pyplot as plt
 
@@ -59,6 +72,16 @@ def _solve(args) -> int:
     print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
     if r.refinement:
         print(f"  {r.variant}: {r.refinement}")
+    if not r.collision_free:
+        print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
+        v = sol.verification
+        print(
+            f"jaxbump: {r.scene}: the best plan found collides (exact check: min clearance "
+            f"{v.min_clearance:.4g} at move {v.worst_move + 1}); result.json is marked "
+            "collision_free false and no trajectory.csv was written",
+            file=sys.stderr,
+        )
+        return EXIT_COLLIDES
     print(f"  wrote result.json, history.csv, convergence.png, tour.png, trajectory.csv in {out}")
     return 0
 
@@ -182,6 +205,15 @@ def _export(args) -> int:
         raise ExportError("--rate must be > 0")
     if not args.dwell >= 0:
         raise ExportError("--dwell must be >= 0")
+    from jaxbump.checker import verify
+
+    check = verify(scene, result)  # the exact checker decides, not the file's own flag
+    if not check.collision_free and not args.force:
+        raise CollidingPlan(
+            f"{args.result}: the plan collides (exact check: min clearance "
+            f"{check.min_clearance:.4g} at move {check.worst_move + 1}); nothing written "
+            "(--force exports it anyway)"
+        )
     traj = export.trajectory(scene, result, dwell=args.dwell, rate=args.rate)
     text = export.to_json(traj) + "\n" if args.format == "json" else export.to_csv(traj)
     write_atomic(args.out, text)
@@ -394,6 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output file")
     p.add_argument("--rate", type=float, help="resample at this rate (Hz)")
     p.add_argument("--dwell", type=float, default=0.0, help="seconds to stop at each task point")
+    p.add_argument(
+        "--force", action="store_true", help="export a plan that collides (exact check) anyway"
+    )
     p.set_defaults(func=_export)
     p = sub.add_parser("bench", help="time the compiled objective and generations (and NumPy)")
     p.add_argument("scene")
@@ -440,6 +475,9 @@ def main(argv=None) -> int:
     ) as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return 2
+    except CollidingPlan as err:
+        print(f"jaxbump: {err}", file=sys.stderr)
+        return EXIT_COLLIDES
     except ObjectiveError as err:  # a numerical failure, not bad input: exit 1, one line
         print(f"jaxbump: {err}", file=sys.stderr)
         return 1

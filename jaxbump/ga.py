@@ -42,6 +42,8 @@ PRESETS = {
         "islands": 1,
         "migration_every": 10,
         "migrants": 2,
+        "constraint": "penalty",
+        "violation_price": 0.0,
     },
     "default": {
         "encoding": "keyed",
@@ -57,8 +59,17 @@ PRESETS = {
         "islands": 1,
         "migration_every": 10,
         "migrants": 2,
+        "constraint": "penalty",
+        "violation_price": 300.0,
     },
 }
+
+CONSTRAINTS = ("penalty", "deb", "feasible_first")
+# Deb's feasibility rule: an individual is feasible when its violation (Flat summed over every
+# configuration and motion sample the search looks at, unit heights) is at most this. Flat is
+# exactly 0 where no raised control point is within a basis function's support, so this admits
+# only vanishing touches of a bump's outer fringe; the exact checker stays the truth.
+FEASIBLE_VIOLATION = 1e-4
 
 
 class GAConfig(NamedTuple):
@@ -98,6 +109,17 @@ class GAConfig(NamedTuple):
                       the best `migrants` of each island replace the worst of the next one
                       (a ring). Independent islands keep several basins of a multimodal problem
                       alive where one population converges on one.
+    constraint:       "penalty" (the paper: collisions are the w2 Flat term of E, which time can
+                      buy back) or "deb" (Deb's constraint domination: a feasible individual, whose
+                      violation is at most FEASIBLE_VIOLATION, beats an infeasible one; feasible
+                      ones compare by E, infeasible ones by violation, then E). Used by selection,
+                      elitism, migration, the best-so-far and the memetic write-back, so the
+                      weights trade only tc against D.
+    violation_price:  seconds of cycle time the search charges, at the least, per unit of
+                      violation: the weight of Flat (and of the motion samples) in the search
+                      energy is max(w2, w1 violation_price), so the weights can raise the price
+                      of touching an obstacle but not lower it (0: w2 as given, the paper).
+                      Reported objectives stay eq. 9.
     devices:          the population axis is sharded over the first `devices` devices (a Mesh
                       with the axis "pop"): every individual's variation runs where it lives and
                       the evaluation is a shard_map, each device evaluating its own shard.
@@ -125,6 +147,8 @@ class GAConfig(NamedTuple):
     migration_every: int = 10
     migrants: int = 2
     devices: int = 1
+    constraint: str = "penalty"
+    violation_price: float = 300.0
 
 
 class ConfigError(ValueError):
@@ -144,6 +168,8 @@ def check_config(config: GAConfig) -> None:
         )
     if i > 1 and config.migration_every < 1:
         raise ConfigError(f"migration_every must be >= 1, got {config.migration_every}")
+    if config.constraint not in CONSTRAINTS:
+        raise ConfigError(f"constraint must be one of {CONSTRAINTS}, got {config.constraint!r}")
     if d < 1 or p % d:
         raise ConfigError(f"devices {d} must divide the population {p}")
     if d > 1 and len(jax.devices()) < d:
@@ -186,10 +212,14 @@ class GAState(NamedTuple):
     """The GA between generations.
 
     population:  Chromosome with a leading (P,) axis.
-    fitness:     (P,) float32, 1 / E (0 where E is not finite).
+    fitness:     (P,) float32, what selection maximizes: 1 / E (0 where E is not finite) with
+                 constraint "penalty"; P - rank under constraint domination with "deb".
     energy:      (P,) float32, the search energy E of each individual.
+    violation:   (P,) float32, its collision violation: Flat summed over the configurations and
+                 motion samples the search looks at (unit heights; 0 in free space).
     best:        Chromosome, the best individual seen so far.
     best_energy: () float32, its E.
+    best_violation: () float32, its violation.
     generation:  () int32, generations done in this run.
     stall:       () int32, generations since `best` last changed.
     key:         typed PRNG key.
@@ -198,8 +228,10 @@ class GAState(NamedTuple):
     population: Chromosome
     fitness: jax.Array
     energy: jax.Array
+    violation: jax.Array
     best: Chromosome
     best_energy: jax.Array
+    best_violation: jax.Array
     generation: jax.Array
     stall: jax.Array
     key: jax.Array
@@ -225,14 +257,67 @@ def make_params(crossover_rate=0.75, mutation_rate=0.035, mutation_sigma=0.3, ho
     )
 
 
-def search_energy(problem: Problem, chrom: Chromosome, config: GAConfig) -> jax.Array:
-    """E the search minimizes: eq. 9, plus w2 times the Flat of the moves when
-    config.motion_samples > 0. NaN becomes +inf so it never wins."""
+def search_terms(problem: Problem, chrom: Chromosome, config: GAConfig):
+    """(E, violation) of one chromosome. E is what the search minimizes: eq. 9, plus w2 times
+    the Flat of the moves when config.motion_samples > 0. The violation is the Flat part alone
+    (eq. 5 over the M (1 + r) configurations plus the motion samples). With
+    config.violation_price, Flat weighs `objective.flat_weight` instead of w2. NaN becomes +inf so
+    it never wins."""
     plan = chrom_lib.decode(problem, chrom, config.encoding)
-    e = objective.energy(problem, plan)
+    t = objective.terms(problem, plan)
+    e, v = t.energy, t.flatness
+    w_flat = objective.flat_weight(problem.weights, config.violation_price)
+    if config.violation_price:
+        e = e + (w_flat - problem.weights[1]) * v  # exactly 0 where w2 is the larger
     if config.motion_samples:
-        e = e + problem.weights[1] * objective.motion_flatness(problem, plan, config.motion_samples)
-    return jnp.where(jnp.isnan(e), jnp.inf, e)
+        motion = objective.motion_flatness(problem, plan, config.motion_samples)
+        e = e + w_flat * motion
+        v = v + motion
+    return jnp.where(jnp.isnan(e), jnp.inf, e), jnp.where(jnp.isnan(v), jnp.inf, v)
+
+
+def search_energy(problem: Problem, chrom: Chromosome, config: GAConfig) -> jax.Array:
+    """E the search minimizes (`search_terms`)."""
+    return search_terms(problem, chrom, config)[0]
+
+
+def order_key(energy, violation, config: GAConfig) -> jax.Array:
+    """(P,) keys whose ascending order is best first: E itself with constraint "penalty"; with
+    "deb" the rank under constraint domination (feasible by E, then infeasible by violation,
+    ties by E), int32."""
+    if config.constraint == "penalty":
+        return energy
+    order = jnp.lexsort((energy, _shortfall(violation, config)))
+    return jnp.zeros(order.shape, jnp.int32).at[order].set(jnp.arange(order.shape[0]))
+
+
+def _shortfall(violation, config: GAConfig) -> jax.Array:
+    """What ranks an individual before E does: 0 when feasible; else its violation ("deb") or
+    1 ("feasible_first": infeasible ones then compare by E, whose w2 Flat term still counts
+    their collisions)."""
+    infeasible = violation > FEASIBLE_VIOLATION
+    if config.constraint == "feasible_first":
+        return infeasible.astype(violation.dtype)
+    return jnp.where(infeasible, violation, 0.0)
+
+
+def better(energy, violation, other_energy, other_violation, config: GAConfig) -> jax.Array:
+    """Whether (energy, violation) beats (other_energy, other_violation): strictly lower E with
+    "penalty"; constraint domination with "deb"."""
+    if config.constraint == "penalty":
+        return energy < other_energy
+    mine, theirs = _shortfall(violation, config), _shortfall(other_violation, config)
+    return (mine < theirs) | ((mine == theirs) & (energy < other_energy))
+
+
+def fitness_of(energy, violation, config: GAConfig) -> jax.Array:
+    """(P,) what selection maximizes: 1 / E (0 where E is not finite or not positive) with
+    "penalty" (the paper's roulette wheel), P - rank with "deb" (a tournament then applies
+    constraint domination; a roulette wheel becomes linear ranking)."""
+    if config.constraint == "penalty":
+        return jnp.where(jnp.isfinite(energy) & (energy > 0), 1.0 / energy, 0.0)
+    key = order_key(energy, violation, config)
+    return (energy.shape[0] - key).astype(jnp.float32)
 
 
 # Individuals evaluated per batch: the population is evaluated as lax.map over batches of
@@ -242,11 +327,12 @@ EVAL_BATCH = 1024
 
 
 def evaluate_population(problem: Problem, population: Chromosome, config: GAConfig):
-    """(P,) search energies of a population: a lax.map over equal batches of at most
-    EVAL_BATCH individuals, each batch vmapped (the last batch padded with copies of the last
-    individual, so the objective is compiled once, not once more for a remainder)."""
+    """(P,) search energies and (P,) violations of a population (`search_terms`): a lax.map
+    over equal batches of at most EVAL_BATCH individuals, each batch vmapped (the last batch
+    padded with copies of the last individual, so the objective is compiled once, not once more
+    for a remainder)."""
     size = population.tour.shape[0]
-    energy = jax.vmap(partial(search_energy, problem, config=config))
+    energy = jax.vmap(partial(search_terms, problem, config=config))
     if size <= EVAL_BATCH:
         return energy(population)
     num = -(-size // EVAL_BATCH)
@@ -257,27 +343,27 @@ def evaluate_population(problem: Problem, population: Chromosome, config: GAConf
         return x.reshape((num, batch) + x.shape[1:])
 
     batched = jax.tree_util.tree_map(split, population)
-    return jax.lax.map(energy, batched).reshape(-1)[:size]
+    e, v = jax.lax.map(energy, batched)
+    return e.reshape(-1)[:size], v.reshape(-1)[:size]
 
 
 def population_energy(problem: Problem, population: Chromosome, config: GAConfig):
-    """(P,) search energies; with config.devices > 1 a shard_map, each device evaluating the
-    individuals of its own shard (`evaluate_population` on P / devices)."""
+    """(P,) search energies and violations; with config.devices > 1 a shard_map, each device
+    evaluating the individuals of its own shard (`evaluate_population` on P / devices)."""
     if config.devices > 1:
         P = jax.sharding.PartitionSpec
         return jax.shard_map(
             partial(evaluate_population, config=config),
             mesh=mesh(config),
             in_specs=(P(), P("pop")),
-            out_specs=P("pop"),
+            out_specs=(P("pop"), P("pop")),
         )(problem, population)
     return evaluate_population(problem, population, config)
 
 
 def _evaluate(problem, population, config):
-    energy = population_energy(problem, population, config)
-    fitness = jnp.where(jnp.isfinite(energy) & (energy > 0), 1.0 / energy, 0.0)
-    return energy, fitness
+    """(energy, violation) of every individual, (P,) each."""
+    return population_energy(problem, population, config)
 
 
 def take(tree, idx):
@@ -310,14 +396,16 @@ def init(
         k = seeds.tour.shape[0]
         population = jax.tree_util.tree_map(lambda p, s: p.at[:k].set(s), population, seeds)
     population = shard(population, config)
-    energy, fitness = _evaluate(problem, population, config)
-    i = jnp.argmin(energy)
+    energy, violation = _evaluate(problem, population, config)
+    i = jnp.argmin(order_key(energy, violation, config))
     return GAState(
         population=population,
-        fitness=fitness,
+        fitness=fitness_of(energy, violation, config),
         energy=energy,
+        violation=violation,
         best=take(population, i),
         best_energy=energy[i],
+        best_violation=violation[i],
         generation=jnp.int32(0),
         stall=jnp.int32(0),
         key=key,
@@ -426,34 +514,38 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         children = jax.vmap(two_opt.improve, in_axes=(None, 0, None))(
             problem, children, config.two_opt
         )
-    energy, fitness = _evaluate(problem, children, config)
+    energy, violation = _evaluate(problem, children, config)
     if config.elitism:
         # the best k of each island's parents replace the worst k of its children
         k = config.elitism
-        elite = _per_island(jnp.argsort, state.energy, k, config)
-        worst = _per_island(jnp.argsort, -energy, k, config)
+        parents_key = order_key(state.energy, state.violation, config)
+        elite = _per_island(jnp.argsort, parents_key, k, config)
+        worst = _per_island(jnp.argsort, -order_key(energy, violation, config), k, config)
         children = jax.tree_util.tree_map(
             lambda c, p: c.at[worst].set(p[elite]), children, state.population
         )
         energy = energy.at[worst].set(state.energy[elite])
-        fitness = fitness.at[worst].set(state.fitness[elite])
+        violation = violation.at[worst].set(state.violation[elite])
     if config.refine_every:
-        children, energy, fitness = _memetic(problem, children, energy, fitness, state, config)
+        children, energy, violation = _memetic(problem, children, energy, violation, state, config)
     if num_islands > 1:
-        children, energy, fitness = _migrate(children, energy, fitness, state, config)
-    children, energy, fitness = shard((children, energy, fitness), config)
-    i = jnp.argmin(energy)
-    improved = energy[i] < state.best_energy
+        children, energy, violation = _migrate(children, energy, violation, state, config)
+    children, energy, violation = shard((children, energy, violation), config)
+    i = jnp.argmin(order_key(energy, violation, config))
+    improved = better(energy[i], violation[i], state.best_energy, state.best_violation, config)
     best = jax.tree_util.tree_map(
         lambda new, old: jnp.where(improved, new, old), take(children, i), state.best
     )
     best_energy = jnp.where(improved, energy[i], state.best_energy)
+    best_violation = jnp.where(improved, violation[i], state.best_violation)
     new_state = GAState(
         population=children,
-        fitness=fitness,
+        fitness=fitness_of(energy, violation, config),
         energy=energy,
+        violation=violation,
         best=best,
         best_energy=best_energy,
+        best_violation=best_violation,
         generation=state.generation + 1,
         stall=jnp.where(improved, 0, state.stall + 1).astype(jnp.int32),
         key=key,
@@ -496,22 +588,23 @@ def _per_island(order, values, k: int, config: GAConfig) -> jax.Array:
     return (first + jnp.arange(config.islands, dtype=jnp.int32)[:, None] * island).reshape(-1)
 
 
-def _migrate(children, energy, fitness, state, config: GAConfig):
+def _migrate(children, energy, violation, state, config: GAConfig):
     """Every config.migration_every generations the best config.migrants of island i replace
-    the worst of island i + 1 (mod islands), copies carried with their energy (a lax.cond:
-    the other generations skip it)."""
+    the worst of island i + 1 (mod islands), copies carried with their energy and violation (a
+    lax.cond: the other generations skip it)."""
     m = config.migrants
 
     def move(args):
-        children, energy, fitness = args
-        best = _per_island(jnp.argsort, energy, m, config).reshape(config.islands, m)
+        children, energy, violation = args
+        key = order_key(energy, violation, config)
+        best = _per_island(jnp.argsort, key, m, config).reshape(config.islands, m)
         src = jnp.roll(best, 1, axis=0).reshape(-1)  # island i + 1 receives island i's best
-        dst = _per_island(jnp.argsort, -energy, m, config)
+        dst = _per_island(jnp.argsort, -key, m, config)
         children = jax.tree_util.tree_map(lambda c: c.at[dst].set(c[src]), children)
-        return children, energy.at[dst].set(energy[src]), fitness.at[dst].set(fitness[src])
+        return children, energy.at[dst].set(energy[src]), violation.at[dst].set(violation[src])
 
     due = (state.generation + 1) % config.migration_every == 0
-    return jax.lax.cond(due, move, lambda a: a, (children, energy, fitness))
+    return jax.lax.cond(due, move, lambda a: a, (children, energy, violation))
 
 
 def refine_config(config: GAConfig):
@@ -520,27 +613,36 @@ def refine_config(config: GAConfig):
         steps=config.refine_steps,
         encoding=config.encoding,
         motion_samples=config.motion_samples,
+        violation_price=config.violation_price,
     )
 
 
-def _memetic(problem, children, energy, fitness, state, config: GAConfig):
+def _memetic(problem, children, energy, violation, state, config: GAConfig):
     """Every config.refine_every generations: refine the best refine_top children (one
-    vmapped refinement, a real branch of lax.cond: the other generations skip its cost)."""
+    vmapped refinement, a real branch of lax.cond: the other generations skip its cost). A
+    refined individual replaces its original only where it is not worse by `better` on the
+    search's own evaluation, so refinement never brings a collision into the population."""
     top = min(config.refine_top, config.population)
     rconfig = refine_config(config)
 
     def polish(args):
-        children, energy, fitness = args
-        idx = jnp.argsort(energy)[:top]
+        children, energy, violation = args
+        idx = jnp.argsort(order_key(energy, violation, config))[:top]
         out = jax.vmap(refine_one, in_axes=(None, 0, None))(problem, take(children, idx), rconfig)
-        children = jax.tree_util.tree_map(lambda c, r: c.at[idx].set(r), children, out.chromosome)
-        energy = energy.at[idx].set(out.energy)
-        ok = jnp.isfinite(out.energy) & (out.energy > 0)
-        fitness = fitness.at[idx].set(jnp.where(ok, 1.0 / out.energy, 0.0))
-        return children, energy, fitness
+        e, v = jax.vmap(search_terms, in_axes=(None, 0, None))(problem, out.chromosome, config)
+        keep = ~better(energy[idx], violation[idx], e, v, config)
+        chosen = jax.tree_util.tree_map(
+            lambda r, c: jnp.where(keep.reshape((-1,) + (1,) * (r.ndim - 1)), r, c),
+            out.chromosome,
+            take(children, idx),
+        )
+        children = jax.tree_util.tree_map(lambda c, r: c.at[idx].set(r), children, chosen)
+        energy = energy.at[idx].set(jnp.where(keep, e, energy[idx]))
+        violation = violation.at[idx].set(jnp.where(keep, v, violation[idx]))
+        return children, energy, violation
 
     due = (state.generation + 1) % config.refine_every == 0
-    return jax.lax.cond(due, polish, lambda a: a, (children, energy, fitness))
+    return jax.lax.cond(due, polish, lambda a: a, (children, energy, violation))
 
 
 def finished(state: GAState, max_generations, max_stall):
@@ -677,8 +779,9 @@ def run(
 
 
 def top_individuals(state: GAState, k: int) -> Chromosome:
-    """The best-ever individual followed by the k - 1 best of the final population."""
-    order = jnp.argsort(state.energy)[: max(k - 1, 0)]
+    """The best-ever individual followed by the k - 1 best of the final population (highest
+    fitness first: lowest E with "penalty", constraint domination with "deb")."""
+    order = jnp.argsort(-state.fitness, stable=True)[: max(k - 1, 0)]
     rest = take(state.population, order)
     best = jax.tree_util.tree_map(lambda x: x[None], state.best)
     return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)

@@ -59,6 +59,7 @@ class RefineConfig(NamedTuple):
     encoding:       the chromosome encoding ("keyed" or "paper").
     motion_samples: as ga.GAConfig: the Flat of this many configurations inside every move
                     is part of the energy refined.
+    violation_price: as ga.GAConfig: Flat weighs objective.flat_weight(weights, this).
     """
 
     steps: int = 100
@@ -68,6 +69,7 @@ class RefineConfig(NamedTuple):
     abs_eps: float = 1e-4
     encoding: str = "keyed"
     motion_samples: int = 16
+    violation_price: float = 0.0
 
 
 class Refined(NamedTuple):
@@ -138,23 +140,28 @@ def surrogate_energy(problem: Problem, chrom: Chromosome, temperature, config: R
     when config.motion_samples > 0, on the snapped chromosome."""
     plan = chrom_lib.decode(problem, snap(problem, chrom, config.encoding), config.encoding)
     w = problem.weights
+    w_flat = objective.flat_weight(w, config.violation_price)
     e = w[0] * smooth_cycle_time(problem, plan, temperature, config.abs_eps)
     e = (
         e
-        + w[1] * objective.flatness(problem, plan)
+        + w_flat * objective.flatness(problem, plan)
         + w[2] * objective.position_error(problem, plan)
     )
     if config.motion_samples:
-        e = e + w[1] * objective.motion_flatness(problem, plan, config.motion_samples)
+        e = e + w_flat * objective.motion_flatness(problem, plan, config.motion_samples)
     return e
 
 
 def true_energy(problem: Problem, chrom: Chromosome, config: RefineConfig) -> jax.Array:
     """The search energy the GA uses (ga.search_energy), NaN as +inf."""
     plan = chrom_lib.decode(problem, chrom, config.encoding)
-    e = objective.energy(problem, plan)
+    t = objective.terms(problem, plan)
+    e = t.energy
+    w_flat = objective.flat_weight(problem.weights, config.violation_price)
+    if config.violation_price:
+        e = e + (w_flat - problem.weights[1]) * t.flatness
     if config.motion_samples:
-        e = e + problem.weights[1] * objective.motion_flatness(problem, plan, config.motion_samples)
+        e = e + w_flat * objective.motion_flatness(problem, plan, config.motion_samples)
     return jnp.where(jnp.isnan(e), jnp.inf, e)
 
 

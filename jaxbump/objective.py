@@ -39,15 +39,21 @@ def configuration_sequence(plan: Plan) -> jax.Array:
     return blocks.reshape(-1, blocks.shape[-1])
 
 
-def move_deltas(configs, continuous) -> jax.Array:
-    """Joint displacement of every move, (K, n) radians; move k goes from config k to k + 1 mod K.
+def joint_delta(a, b, continuous) -> jax.Array:
+    """Joint displacement of the move a -> b, (..., n) radians (a and b broadcast).
 
     With continuous joints each joint turns the shorter way: the displacement is wrapped into
     [-pi, pi).
     """
-    delta = jnp.roll(configs, -1, axis=0) - configs
+    delta = b - a
     wrapped = jnp.mod(delta + PI, 2.0 * PI) - PI
     return jnp.where(continuous, wrapped, delta)
+
+
+def move_deltas(configs, continuous) -> jax.Array:
+    """Joint displacement of every move, (K, n) radians; move k goes from config k to k + 1 mod K
+    (`joint_delta`)."""
+    return joint_delta(configs, jnp.roll(configs, -1, axis=0), continuous)
 
 
 def cycle_time(problem: Problem, plan: Plan) -> jax.Array:
@@ -103,6 +109,15 @@ def terms(problem: Problem, plan: Plan) -> Terms:
 def energy(problem: Problem, plan: Plan) -> jax.Array:
     """E = w1 tc + w2 Flat + w3 D (eq. 9)."""
     return terms(problem, plan).energy
+
+
+def flat_weight(weights, violation_price: float) -> jax.Array:
+    """The weight the search gives Flat: max(w2, w1 violation_price) (seconds of cycle time per
+    unit of Flat, at the least), or w2 itself when violation_price is 0 (the paper). The
+    weights can then raise the price of touching an obstacle, never lower it."""
+    if not violation_price:
+        return weights[1]
+    return jnp.maximum(weights[1], weights[0] * jnp.asarray(violation_price, weights.dtype))
 
 
 def motion_flatness(problem: Problem, plan: Plan, num_samples: int) -> jax.Array:

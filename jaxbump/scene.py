@@ -218,6 +218,8 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "islands": (integer(1, 100_000), None),
         "migration_every": (integer(1, 10_000_000), None),
         "migrants": (integer(1, 10_000_000), None),
+        "constraint": (choice("deb", "feasible_first", "penalty"), None),
+        "violation_price": (number(0.0, 1e9), None),
         # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),

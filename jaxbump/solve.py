@@ -82,6 +82,8 @@ class Settings(NamedTuple):
     islands: int
     migration_every: int
     migrants: int
+    constraint: str
+    violation_price: float
     variant: str
     refine_every: int
     refine_top: int
@@ -120,6 +122,8 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
         islands=s.islands,
         migration_every=s.migration_every,
         migrants=s.migrants,
+        constraint=s.constraint,
+        violation_price=s.violation_price,
         refine_every=s.refine_every if s.variant == "memetic" else 0,
         refine_top=s.refine_top,
         refine_steps=s.refine_steps,
@@ -322,15 +326,17 @@ def solve(
     return Solution(result, plan, check, hist, s, ga_result)
 
 
-_pool_energy = jax.jit(jax.vmap(ga.search_energy, in_axes=(None, 0, None)), static_argnums=2)
+_pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)
 
 
 def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):
     """The plan a solve returns from its candidates `pool` (leading axis k): the distinct ones
-    in order of E, checked exactly until one is collision-free (at most NUM_CANDIDATES); if none
-    is, the lowest-E one. Returns (plan, Verification, index into pool)."""
-    energies = np.asarray(_pool_energy(problem, pool, config))
-    order = np.argsort(energies, kind="stable")
+    in the search's order (E, or constraint domination with "deb"), checked exactly until one
+    is collision-free (at most NUM_CANDIDATES); if none is, the first. Returns (plan,
+    Verification, index into pool)."""
+    energies, violations = (np.asarray(x) for x in _pool_terms(problem, pool, config))
+    keys = np.asarray(ga.order_key(jnp.asarray(energies), jnp.asarray(violations), config))
+    order = np.argsort(keys, kind="stable")
     order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     chosen = None
@@ -386,6 +392,7 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
         optimizer=s.refine_optimizer,
         encoding=config.encoding,
         motion_samples=config.motion_samples,
+        violation_price=config.violation_price,
     )
     out = refine(problem, jax.tree_util.tree_map(lambda x: x[None], chrom), rconfig)
     new_plan = chrom_lib.decode(problem, ga.take(out.chromosome, 0), config.encoding)

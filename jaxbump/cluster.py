@@ -1,0 +1,218 @@
+"""Cluster optimization: one configuration per task point for a fixed tour, chosen out of
+candidates by a min-plus dynamic program over the tour's legs.
+
+For a redundant arm every task point has a continuous IK manifold with several branches, cut
+into basins by the joint limits. Choosing one configuration per task out of C candidates, for a
+fixed tour, is a shortest cycle through a layered graph (M layers of C nodes, an edge per pair
+of consecutive layers): a min-plus DP over the M legs, O(C^3 M) with every start tried, exact.
+Generalized-TSP solvers call it cluster optimization (Karapetyan & Gutin 2011); RoboTSP's
+layered Dijkstra is the same idea.
+
+`improve` is the operator: `candidates` around a chromosome's own configurations (the own one,
+perturbations of it on both elbow branches, fresh IK samples over the whole joint range), every
+leg between two candidates costed exactly as the search costs it (`leg_cost`: eq. 6 over its
+r + 1 moves, Flat of its intermediates and motion samples), with its intermediate offsets or
+without, and `cycle_dp` picks the cheapest combination. Slot 0 is the chromosome itself, so a
+round is never worse than its start (by the DP's cost: time plus VIOLATION_PRICE seconds per
+unit of violation). Measured in session 5 (README "Not done yet"): as a polish of GA results on
+Scene II it moved a plan by under 1%; it is a tested building block, not in the default GA.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxbump import chromosome as chrom_lib
+from jaxbump import kinematics, objective
+from jaxbump.chromosome import REACH_TOLERANCE, Chromosome
+from jaxbump.problem import Problem
+
+# Seconds the DP charges per unit of violation (Flat, unit heights): a link point on the outer
+# fringe of a bump (S_z ~ 1e-2 at one of 64 points: Flat ~ 1.6e-4) costs 16 s, more than any
+# time a move saves on the scenes we know.
+VIOLATION_PRICE = 1e5
+
+
+# Violation given to a candidate whose tip misses its point: never chosen over a real one.
+BAD = 1e3
+
+
+def move_time(problem: Problem, a, b) -> jax.Array:
+    """Eq. 6 time of the direct joint-space move a -> b, (...,) s; (..., n) configurations
+    (broadcast against each other)."""
+    delta = objective.joint_delta(a, b, problem.continuous)
+    return jnp.max(jnp.abs(delta) / problem.joint_velocity, axis=-1)
+
+
+def leg_cost(problem: Problem, a, b, offsets, motion_samples: int):
+    """(time s, violation) of the leg a -> b (n,) through r intermediates placed as the keyed
+    encoding places them (the straight joint-space line plus `offsets` (r, n), kept in the
+    limits), exactly as the search charges it: eq. 6 over its r + 1 moves, and Flat of the r
+    intermediates plus `motion_samples` configurations inside each move (its two ends are
+    charged as nodes)."""
+    r = offsets.shape[0]
+    delta = objective.joint_delta(a, b, problem.continuous)
+    frac = (jnp.arange(1, r + 1, dtype=a.dtype) / (r + 1))[:, None]
+    inter = chrom_lib.in_limits(problem, a + frac * delta + offsets)
+    seq = jnp.concatenate([a[None], inter, b[None]])  # (r + 2, n)
+    moves = objective.joint_delta(seq[:-1], seq[1:], problem.continuous)  # (r + 1, n)
+    time = jnp.sum(jnp.max(jnp.abs(moves) / problem.joint_velocity, axis=-1))
+    violation = jnp.sum(objective.config_flatness(problem, inter))
+    if motion_samples:
+        f = (jnp.arange(1, motion_samples + 1, dtype=a.dtype) / (motion_samples + 1))[:, None, None]
+        inner = seq[None, :-1] + f * moves[None]  # (s, r + 1, n)
+        violation = violation + jnp.sum(objective.config_flatness(problem, inner))
+    return time, violation
+
+
+def ik_samples(key, problem: Problem, targets, num: int):
+    """`num` configurations per target (T, 2) with the tip on it: proximal joints uniform in
+    their limits, the last two solved analytically on the branch a uniform last joint gives.
+    Returns (configs (T, num, n), miss (T, num) unit-square lengths)."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    theta = jax.random.uniform(key, targets.shape[:1] + (num, problem.num_joints), lo.dtype, lo, hi)
+    return solve_onto(problem, theta, targets[:, None, :])
+
+
+def solve_onto(problem: Problem, theta, targets):
+    """Configurations theta (..., n) moved onto targets (..., 2) by `kinematics.reach_task`
+    (the last two joints solved analytically on the branch each has, FABRIK first where the
+    proximal joints put the point out of their reach). Returns (configs (..., n), miss (...,)
+    unit-square lengths)."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    flat_theta = theta.reshape(-1, theta.shape[-1])
+    flat_targets = jnp.broadcast_to(targets, theta.shape[:-1] + (2,)).reshape(-1, 2)
+    solve = jax.vmap(kinematics.reach_task, in_axes=(0, 0) + (None,) * 4)
+    out = solve(flat_theta, flat_targets, problem.link_lengths, problem.base, lo, hi)
+    miss = jnp.linalg.norm(
+        kinematics.tip(out, problem.link_lengths, problem.base) - flat_targets, axis=-1
+    )
+    return out.reshape(theta.shape), miss.reshape(theta.shape[:-1])
+
+
+class Neighbourhood(NamedTuple):
+    """How `candidates` draws the alternatives of every task configuration (static).
+
+    local:  perturbations of the configuration itself: N(0, sigma^2) on every joint, the last
+            two re-solved onto the task point, half of them on the other elbow branch.
+    fresh:  configurations drawn anew over the whole joint range (`ik_samples`): other
+            basins and branches.
+    """
+
+    local: int = 6
+    fresh: int = 3
+
+    @property
+    def size(self) -> int:
+        return 1 + self.local + self.fresh
+
+
+def candidates(key, problem: Problem, task, targets, sigma, hood: Neighbourhood):
+    """(M, C, n) candidate configurations per tour position and (M, C) their node violation
+    (Flat, +BAD where the tip misses): slot 0 is `task` (M, n) itself, then hood.local
+    perturbations, then hood.fresh fresh IK samples (C = hood.size)."""
+    key_local, key_flip, key_fresh = jax.random.split(key, 3)
+    m, n = task.shape
+    noise = sigma * jax.random.normal(key_local, (m, hood.local, n), task.dtype)
+    moved = task[:, None, :] + noise
+    flip = jax.random.bernoulli(key_flip, 0.5, (m, hood.local))
+    moved = moved.at[..., -1].set(jnp.where(flip, -moved[..., -1], moved[..., -1]))
+    moved = chrom_lib.in_limits(problem, moved)
+    local, local_miss = solve_onto(problem, moved, targets[:, None, :])
+    fresh, fresh_miss = ik_samples(key_fresh, problem, targets, hood.fresh)
+    own_miss = jnp.linalg.norm(
+        kinematics.tip(task, problem.link_lengths, problem.base) - targets, axis=-1
+    )
+    configs = jnp.concatenate([task[:, None], local, fresh], axis=1)
+    miss = jnp.concatenate([own_miss[:, None], local_miss, fresh_miss], axis=1)
+    flat = objective.config_flatness(problem, configs)
+    # a candidate may miss by as much as the configuration it would replace (D is in E too)
+    allowed = jnp.maximum(own_miss, 10 * REACH_TOLERANCE)[:, None]
+    return configs, jnp.where(miss <= allowed, flat, BAD + miss)
+
+
+def cycle_dp(node, edge):
+    """The cheapest closed path choosing one candidate per layer: a min-plus DP.
+
+    node: (M, C) cost of candidate c at tour position i; edge: (M, C, C) cost of going from
+    candidate a at position i to candidate b at position i + 1 (mod M). Every start candidate
+    at position 0 is tried (vmapped). Returns (choice (M,) int32, total cost ()).
+    """
+    m, c = node.shape
+
+    def from_start(s):
+        f0 = jnp.where(jnp.arange(c) == s, node[0], jnp.inf)
+
+        def forward(f, i):
+            through = f[:, None] + edge[i]  # (C, C): from a to b
+            arg = jnp.argmin(through, axis=0)
+            return jnp.min(through, axis=0) + node[i + 1], arg
+
+        f, args = jax.lax.scan(forward, f0, jnp.arange(m - 1))  # args (M - 1, C)
+        close = f + edge[m - 1][:, s]
+        last = jnp.argmin(close)
+
+        def back(b, arg):
+            return arg[b], b
+
+        _, rest = jax.lax.scan(back, last, args, reverse=True)
+        # rest[i] is the choice at position i + 1; position 0 is s
+        return jnp.concatenate([jnp.atleast_1d(s), rest]), close[last]
+
+    choices, totals = jax.vmap(from_start)(jnp.arange(c))
+    best = jnp.argmin(totals)
+    return choices[best].astype(jnp.int32), totals[best]
+
+
+def optimize(problem: Problem, offsets, configs, node_violation, motion_samples: int):
+    """One configuration per tour position out of `configs` (M, C, n), by `cycle_dp`.
+
+    offsets (M, r, n): the keyed offsets of the leg leaving each tour position. Every leg
+    between candidates a at position i and b at i + 1 is costed as the search costs it
+    (`leg_cost`) twice, with its offsets and with none (the direct move), and the cheaper
+    counts; so the DP's cost of slot 0 with the offsets is the search's (time plus
+    VIOLATION_PRICE per unit of violation), and the DP never returns a worse combination than
+    slot 0. Returns (choice (M,) int32, direct (M,) bool: the leg leaving position i drops its
+    offsets, cost ()).
+    """
+    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    nxt = jnp.roll(configs, -1, axis=0)  # candidates of position i + 1
+
+    def legs(a_set, b_set, off):
+        def both(a, b):
+            t, v = leg_cost(problem, a, b, off, motion_samples)
+            t0, v0 = leg_cost(problem, a, b, jnp.zeros_like(off), motion_samples)
+            kept, direct = t + price * v, t0 + price * v0
+            return jnp.minimum(kept, direct), direct < kept
+
+        return jax.vmap(jax.vmap(both, in_axes=(None, 0)), in_axes=(0, None))(a_set, b_set)
+
+    edge, direct = jax.lax.map(lambda x: legs(*x), (configs, nxt, offsets))  # (M, C, C) each
+    choice, cost = cycle_dp(price * node_violation, edge)
+    chosen_direct = direct[jnp.arange(choice.shape[0]), choice, jnp.roll(choice, -1)]
+    return choice, chosen_direct, cost
+
+
+def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int, hood, rounds):
+    """`rounds` rounds of cluster optimization of one keyed chromosome for its own tour: each
+    draws `candidates` around the current configurations and keeps the DP's choice (and which
+    legs go direct). The tour is kept. Returns the Chromosome."""
+    targets = problem.tasks[chrom.tour]
+
+    def round_(i, carry):
+        task, offsets = carry
+        k = jax.random.fold_in(key, i)
+        configs, node_v = candidates(k, problem, task, targets, sigma / (1.0 + i), hood)
+        choice, direct, _ = optimize(problem, offsets, configs, node_v, motion_samples)
+        task = jnp.take_along_axis(configs, choice[:, None, None], axis=1)[:, 0]
+        return task, jnp.where(direct[:, None, None], 0.0, offsets)
+
+    task, offsets = jax.lax.fori_loop(
+        0, rounds, round_, (chrom.task[chrom.tour], chrom.inter[chrom.tour])
+    )
+    return chrom._replace(
+        task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(offsets)
+    )

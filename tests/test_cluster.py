@@ -1,0 +1,85 @@
+"""Cluster optimization (jaxbump/cluster.py): the min-plus DP against brute force over every
+choice, and its operator never worse than the configurations it starts from."""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from jaxbump import cluster, ga, load_scene, objective
+from jaxbump.chromosome import decode, random_chromosome, repair
+from jaxbump.problem import make_problem
+
+dp = jax.jit(cluster.cycle_dp)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 5), st.integers(1, 4), st.integers(0, 2**31 - 1))
+def test_cycle_dp_equals_brute_force(m, c, seed):
+    rng = np.random.default_rng(seed)
+    node = rng.uniform(0, 10, (m, c)).astype(np.float32)
+    edge = rng.uniform(0, 10, (m, c, c)).astype(np.float32)
+    choice, total = dp(node, edge)
+
+    def cost(x):
+        return sum(node[i, x[i]] + edge[i, x[i], x[(i + 1) % m]] for i in range(m))
+
+    best = min(cost(x) for x in itertools.product(range(c), repeat=m))
+    assert float(total) == np.float32(best) or abs(float(total) - best) <= 1e-4 * best
+    assert abs(cost(np.asarray(choice)) - float(total)) <= 1e-4 * max(best, 1.0)
+
+
+def test_cycle_dp_returns_a_planted_optimum():
+    """Candidate sets holding one known cheapest cycle (every other choice costs more)."""
+    rng = np.random.default_rng(3)
+    m, c = 6, 5
+    plant = rng.integers(0, c, m)
+    node = rng.uniform(1, 2, (m, c)).astype(np.float32)
+    edge = rng.uniform(1, 2, (m, c, c)).astype(np.float32)
+    node[np.arange(m), plant] = 0.1
+    edge[np.arange(m), plant, np.roll(plant, -1)] = 0.1
+    choice, total = dp(node, edge)
+    np.testing.assert_array_equal(np.asarray(choice), plant)
+    assert abs(float(total) - 1.2) < 1e-5
+
+
+def test_leg_costs_add_up_to_the_search_terms(configs):
+    """Nodes and legs as the DP charges them sum to the search's own (time, violation)."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    config = ga.GAConfig(population=2, num_intermediate=scene.intermediate, motion_samples=4)
+    chrom = repair(problem, random_chromosome(jax.random.key(1), problem, 2, "keyed"), "keyed")
+    tour = chrom.tour
+    task, offsets = chrom.task[tour], chrom.inter[tour]
+    legs = [cluster.leg_cost(problem, task[i], task[(i + 1) % 4], offsets[i], 4) for i in range(4)]
+    time = sum(float(t) for t, _ in legs)
+    nodes = float(jnp.sum(objective.config_flatness(problem, task)))
+    violation = nodes + sum(float(v) for _, v in legs)
+    _, want_v = ga.search_terms(problem, chrom, config)
+    plan = decode(problem, chrom, "keyed")
+    assert abs(time - float(objective.cycle_time(problem, plan))) < 1e-4 * time
+    assert abs(violation - float(want_v)) <= 1e-5 + 1e-4 * float(want_v)
+
+
+def test_improve_is_never_worse_than_its_start(configs):
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    config = ga.GAConfig(population=2, num_intermediate=scene.intermediate)
+    keys = jax.random.split(jax.random.key(7), 4)
+    improve = jax.jit(cluster.improve, static_argnames=("motion_samples", "hood", "rounds"))
+    price = cluster.VIOLATION_PRICE
+    for k in keys:
+        chrom = repair(problem, random_chromosome(k, problem, 2, "keyed"), "keyed")
+        hood = cluster.Neighbourhood()
+        new = improve(k, problem, chrom, 0.3, motion_samples=16, hood=hood, rounds=2)
+        np.testing.assert_array_equal(np.asarray(new.tour), np.asarray(chrom.tour))
+
+        def dp_cost(c):
+            plan = decode(problem, c, "keyed")
+            _, v = ga.search_terms(problem, c, config)
+            return float(objective.cycle_time(problem, plan)) + price * float(v)
+
+        assert dp_cost(new) <= dp_cost(chrom) * (1 + 1e-5) + 1e-3
