@@ -528,6 +528,7 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         violation = violation.at[worst].set(state.violation[elite])
     if config.refine_every:
         children, energy, violation = _memetic(problem, children, energy, violation, state, config)
+
     if num_islands > 1:
         children, energy, violation = _migrate(children, energy, violation, state, config)
     children, energy, violation = shard((children, energy, violation), config)

@@ -192,6 +192,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "grid": (integer(2, 2048), 64),
         "degree": (vector(2, integer(1, 9)), [2, 2]),
         "obstacle_height": (number(0.0, 1.0, lo_open=True), 1.0),
+        "rasterization": (choice("cover", "inside"), "cover"),
     },
     "objective": {
         "weights": (vector(3, number(0.0, 1.0)), [0.4, 0.3, 0.3]),
@@ -260,6 +261,7 @@ class Scene:
     intermediate: int
     link_samples: int
     ga: dict
+    rasterization: str = "cover"
 
     @property
     def num_joints(self) -> int:
@@ -441,6 +443,7 @@ def _build(doc: dict, source: str) -> Scene:
         grid=surface["grid"],
         degree=degree,
         obstacle_height=surface["obstacle_height"],
+        rasterization=surface["rasterization"],
         weights=weights,
         intermediate=objective["intermediate"],
         link_samples=objective["link_samples"],

@@ -160,19 +160,30 @@ def grid_points(origin, size, num: int) -> np.ndarray:
 def z_values(scene) -> np.ndarray:
     """The z-value algorithm: (N, N) control heights, float64.
 
-    A grid point gets `obstacle_height` when it lies inside an obstacle, else 0. With
-    link_width w > 0 the obstacles are grown by w / 2 and the walls moved in by w / 2, so that the
-    optimizer, which sees the arm as a polyline, sees the capsule's clearance.
+    rasterization "inside" (the paper's rule): a grid point gets `obstacle_height` when it lies
+    inside an obstacle, else 0. An obstacle, or a part of one, thinner than the grid spacing h
+    can then contain no grid point and leave the surface flat. "cover" (the default): a grid
+    point is also raised when an obstacle comes within half a cell diagonal (h / sqrt 2) of it;
+    every point of the plane is that close to some grid point, so every obstacle raises at
+    least one, and the surface is nonzero over all of it. Obstacles grow by up to h / sqrt 2.
+    With link_width w > 0 the obstacles are grown by w / 2 more and the walls moved in by w / 2,
+    so that the optimizer, which sees the arm as a polyline, sees the capsule's clearance.
     """
     pts = grid_points(scene.origin, scene.size, scene.grid)
     half = 0.5 * scene.link_width
+    margin = half + (cover_margin(scene) if scene.rasterization == "cover" else 0.0)
     inside = np.zeros(pts.shape[:2], bool)
     for poly in scene.obstacles:
         inside |= geometry.point_in_polygon(pts, poly)
-        if half > 0:
-            inside |= geometry.polygon_boundary_distance(pts, poly) <= half
+        if margin > 0:
+            inside |= geometry.polygon_boundary_distance(pts, poly) <= margin
     if half > 0:
         lo, hi = scene.origin, scene.origin + scene.size
         wall = np.minimum(pts - lo, hi - pts).min(axis=-1)
         inside |= wall < half
     return np.where(inside, scene.obstacle_height, 0.0)
+
+
+def cover_margin(scene) -> float:
+    """Half a grid cell's diagonal, world units: how far "cover" rasterization grows obstacles."""
+    return scene.size / (scene.grid - 1) / np.sqrt(2.0)

@@ -8,7 +8,7 @@ from jaxbump import surface_height
 from jaxbump.objective import bump_height
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
-from jaxbump.surface import basis_table, knot_vector, z_values
+from jaxbump.surface import basis_table, cover_margin, knot_vector, z_values
 
 DEGREES = [(1, 1), (2, 2), (3, 3), (1, 2), (3, 1), (2, 3)]
 
@@ -75,14 +75,16 @@ def test_surface_properties(configs, name):
     pts = rng.random((20000, 2)).astype(np.float32)
     h = np.asarray(bump_height(problem, jnp.asarray(pts)))
     assert h.min() >= -1e-6 and h.max() <= scene.obstacle_height + 1e-6
-    # far (> 3 grid cells) from every obstacle the surface is exactly flat
+    # far (> 3 grid cells beyond the raised grid points) from every obstacle it is exactly flat
     from jaxbump.geometry import point_in_polygon, polygon_boundary_distance
 
     world = scene.origin + scene.size * pts.astype(float)
     cell = scene.size / (scene.grid - 1)
     far = np.ones(len(pts), bool)
     for poly in scene.obstacles:
-        near = point_in_polygon(world, poly) | (polygon_boundary_distance(world, poly) < 3 * cell)
+        # "cover" rasterization raises grid points up to cover_margin outside an obstacle
+        reach = 3 * cell + cover_margin(scene)
+        near = point_in_polygon(world, poly) | (polygon_boundary_distance(world, poly) < reach)
         far &= ~near
     assert far.sum() > 1000
     assert np.all(h[far] == 0.0)
@@ -113,3 +115,58 @@ def test_interior_spans_share_the_uniform_basis(num_ctrl, degree):
     if degree >= 2:  # the clamped end spans differ (degree 1: all are hat functions)
         assert np.abs(table[0] - table[degree]).max() > 1e-3
         assert np.abs(table[-1] - table[degree]).max() > 1e-3
+
+
+def _thin_wall_scene(thickness, angle, rasterization):
+    """A 20-unit workspace on a 64 grid (cell 0.317) with one straight wall `thickness` thick,
+    4 long, through (3.1, 2.3) at `angle` (rad)."""
+    c, s = np.cos(angle), np.sin(angle)
+    along, across = np.array([c, s]) * 2.0, np.array([-s, c]) * thickness / 2
+    mid = np.array([3.1, 2.3])
+    corners = [
+        mid - along - across,
+        mid + along - across,
+        mid + along + across,
+        mid - along + across,
+    ]
+    poly = ", ".join(f"[{float(x)!r}, {float(y)!r}]" for x, y in corners)
+    text = f"""
+name = "thin"
+[workspace]
+origin = [-10.0, -10.0]
+size = 20.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [4.0, 4.0]
+joint_velocity = 0.6
+[[obstacle]]
+polygon = [{poly}]
+[[task]]
+point = [-3.0, 3.0]
+[[task]]
+point = [-3.0, -3.0]
+[surface]
+rasterization = "{rasterization}"
+"""
+    from jaxbump.scene import parse_scene
+
+    return parse_scene(text, source="thin"), mid, np.array([c, s])
+
+
+@pytest.mark.parametrize("fraction", [0.05, 0.1, 0.2, 0.3])
+def test_cover_rasterization_never_misses_a_thin_wall(fraction):
+    """Walls 0.05-0.3 of a grid cell thick at several angles: under "cover" the surface is
+    above 0 at every point of the wall's centre line; under the paper's "inside" rule some such
+    walls leave it flat (the hole issue 18 reports)."""
+    cell = 20.0 / 63
+    missed_inside = 0
+    for angle in np.linspace(0.0, np.pi, 7, endpoint=False):
+        heights = {}
+        for rule in ("cover", "inside"):
+            scene, mid, direction = _thin_wall_scene(fraction * cell, angle, rule)
+            line = mid + np.linspace(-2.0, 2.0, 201)[:, None] * direction
+            uv = jnp.asarray(scene.to_unit(line), jnp.float32)
+            heights[rule] = np.asarray(bump_height(make_problem(scene), uv))
+        assert heights["cover"].min() > 0.0, (fraction, angle)
+        missed_inside += int(heights["inside"].min() == 0.0)
+    assert missed_inside > 0
