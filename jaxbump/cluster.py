@@ -167,7 +167,9 @@ def cycle_dp(node, edge):
     return choices[best].astype(jnp.int32), totals[best]
 
 
-def optimize(problem: Problem, offsets, configs, node_violation, motion_samples: int):
+def optimize(
+    problem: Problem, offsets, configs, node_violation, motion_samples: int, price=VIOLATION_PRICE
+):
     """One configuration per tour position out of `configs` (M, C, n), by `cycle_dp`.
 
     offsets (M, r, n): the keyed offsets of the leg leaving each tour position. Every leg
@@ -175,10 +177,10 @@ def optimize(problem: Problem, offsets, configs, node_violation, motion_samples:
     (`leg_cost`) twice, with its offsets and with none (the direct move), and the cheaper
     counts; so the DP's cost of slot 0 with the offsets is the search's (time plus
     VIOLATION_PRICE per unit of violation), and the DP never returns a worse combination than
-    slot 0. Returns (choice (M,) int32, direct (M,) bool: the leg leaving position i drops its
-    offsets, cost ()).
+    slot 0. `price`: seconds per unit of violation. Returns (choice (M,) int32, direct (M,)
+    bool: the leg leaving position i drops its offsets, cost ()).
     """
-    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    price = jnp.asarray(price, configs.dtype)
     nxt = jnp.roll(configs, -1, axis=0)  # candidates of position i + 1
 
     def legs(a_set, b_set, off):

@@ -44,6 +44,7 @@ PRESETS = {
         "migrants": 2,
         "constraint": "penalty",
         "violation_price": 0.0,
+        "posture_shift": 0.0,
     },
     "default": {
         "encoding": "keyed",
@@ -61,6 +62,7 @@ PRESETS = {
         "migrants": 2,
         "constraint": "penalty",
         "violation_price": 300.0,
+        "posture_shift": 0.0,
     },
 }
 
@@ -109,17 +111,20 @@ class GAConfig(NamedTuple):
                       the best `migrants` of each island replace the worst of the next one
                       (a ring). Independent islands keep several basins of a multimodal problem
                       alive where one population converges on one.
-    constraint:       "penalty" (the paper: collisions are the w2 Flat term of E, which time can
-                      buy back) or "deb" (Deb's constraint domination: a feasible individual, whose
+    constraint:       "penalty" (collisions are the Flat term of E; see violation_price) or "deb" (Deb's constraint domination: a feasible individual, whose
                       violation is at most FEASIBLE_VIOLATION, beats an infeasible one; feasible
                       ones compare by E, infeasible ones by violation, then E). Used by selection,
-                      elitism, migration, the best-so-far and the memetic write-back, so the
-                      weights trade only tc against D.
+                      elitism, migration, the best-so-far and the memetic write-back.
+                      "feasible_first": feasible ones first, then everyone by E. Both measured
+                      worse than "penalty" on Scene II (README), so opt-in.
     violation_price:  seconds of cycle time the search charges, at the least, per unit of
                       violation: the weight of Flat (and of the motion samples) in the search
                       energy is max(w2, w1 violation_price), so the weights can raise the price
                       of touching an obstacle but not lower it (0: w2 as given, the paper).
                       Reported objectives stay eq. 9.
+    posture_shift:    probability that a child's task configurations all move by one random
+                      N(0, SHIFT_SIGMA^2) vector together (the repair then puts the tips back):
+                      a whole plan crosses between basins of the IK manifolds (0: off).
     devices:          the population axis is sharded over the first `devices` devices (a Mesh
                       with the axis "pop"): every individual's variation runs where it lives and
                       the evaluation is a shard_map, each device evaluating its own shard.
@@ -149,6 +154,7 @@ class GAConfig(NamedTuple):
     devices: int = 1
     constraint: str = "penalty"
     violation_price: float = 300.0
+    posture_shift: float = 0.0
 
 
 class ConfigError(ValueError):
@@ -468,6 +474,24 @@ def _mutate(
     return chrom_lib.with_flat_angles(c._replace(tour=tour), genes)
 
 
+# Standard deviation (rad) of a posture shift: basins of one task point's IK manifold that the
+# joint limits separate lie a radian or more apart.
+SHIFT_SIGMA = 0.5
+
+
+def _shift_posture(key, problem: Problem, c: Chromosome, rate):
+    """With probability `rate` one N(0, SHIFT_SIGMA^2) vector is added to every task
+    configuration (kept in the limits; the repair then puts the tips back): the whole plan moves
+    along the task points' IK manifolds together, keeping its joint differences. Gene-wise
+    mutation moves one task at a time, and a plan half-way between two coherent basins is
+    slower than either, so a coherent plan rarely reaches another one gene by gene."""
+    key_do, key_step = jax.random.split(key)
+    shift = SHIFT_SIGMA * jax.random.normal(key_step, problem.joint_lo.shape, c.task.dtype)
+    moved = chrom_lib.in_limits(problem, c.task + shift)
+    do = jax.random.uniform(key_do) < rate
+    return c._replace(task=jnp.where(do, moved, c.task))
+
+
 def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     """One generation. Returns (state, Metrics)."""
     key, key_select, key_cross, key_mutate = jax.random.split(state.key, 4)
@@ -506,6 +530,13 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         not config.fixed_tour,
         config.elbow_flip,
     )
+    if config.posture_shift:
+        children = jax.vmap(_shift_posture, in_axes=(0, None, 0, None))(
+            jax.random.split(jax.random.fold_in(key_mutate, 1), size),
+            problem,
+            children,
+            config.posture_shift,
+        )
     if config.repair:
         children = chrom_lib.repair_population(problem, children, config.encoding)
     if config.two_opt and not config.fixed_tour:

@@ -160,30 +160,73 @@ def grid_points(origin, size, num: int) -> np.ndarray:
 def z_values(scene) -> np.ndarray:
     """The z-value algorithm: (N, N) control heights, float64.
 
-    rasterization "inside" (the paper's rule): a grid point gets `obstacle_height` when it lies
-    inside an obstacle, else 0. An obstacle, or a part of one, thinner than the grid spacing h
-    can then contain no grid point and leave the surface flat. "cover" (the default): a grid
-    point is also raised when an obstacle comes within half a cell diagonal (h / sqrt 2) of it;
-    every point of the plane is that close to some grid point, so every obstacle raises at
-    least one, and the surface is nonzero over all of it. Obstacles grow by up to h / sqrt 2.
-    With link_width w > 0 the obstacles are grown by w / 2 more and the walls moved in by w / 2,
-    so that the optimizer, which sees the arm as a polyline, sees the capsule's clearance.
+    A grid point gets `obstacle_height` when it lies inside an obstacle, else 0 (the paper's
+    rule, rasterization "inside"). An obstacle, or a part of one (a thin wall, a spike, a sharp
+    corner), that holds no grid point near enough can then leave the surface flat where it is.
+    rasterization "cover" (the default) adds the grid points that close such holes
+    (`cover_holes`): wherever a point of an obstacle would see no raised control point, its
+    nearest grid point is raised, so S_z > 0 at every point of every obstacle and the rest of
+    the surface is as the paper's rule makes it.
+    With link_width w > 0 the obstacles are grown by w / 2 and the walls moved in by w / 2, so that
+    the optimizer, which sees the arm as a polyline, sees the capsule's clearance.
     """
     pts = grid_points(scene.origin, scene.size, scene.grid)
     half = 0.5 * scene.link_width
-    margin = half + (cover_margin(scene) if scene.rasterization == "cover" else 0.0)
     inside = np.zeros(pts.shape[:2], bool)
     for poly in scene.obstacles:
         inside |= geometry.point_in_polygon(pts, poly)
-        if margin > 0:
-            inside |= geometry.polygon_boundary_distance(pts, poly) <= margin
+        if half > 0:
+            inside |= geometry.polygon_boundary_distance(pts, poly) <= half
     if half > 0:
         lo, hi = scene.origin, scene.origin + scene.size
         wall = np.minimum(pts - lo, hi - pts).min(axis=-1)
         inside |= wall < half
+    if scene.rasterization == "cover":
+        inside = cover_holes(scene, inside)
     return np.where(inside, scene.obstacle_height, 0.0)
 
 
-def cover_margin(scene) -> float:
-    """Half a grid cell's diagonal, world units: how far "cover" rasterization grows obstacles."""
-    return scene.size / (scene.grid - 1) / np.sqrt(2.0)
+def obstacle_samples(scene, spacing: float) -> np.ndarray:
+    """(K, 2) world points of every obstacle: its boundary every `spacing` or closer, its
+    vertices, and the points of a `spacing` lattice inside it."""
+    out = []
+    for poly in scene.obstacles:
+        a, b = poly, np.roll(poly, -1, axis=0)
+        for p, q in zip(a, b, strict=True):
+            k = max(1, int(np.ceil(np.linalg.norm(q - p) / spacing)))
+            out.append(p + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (q - p))
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        xs = np.arange(lo[0], hi[0] + spacing, spacing)
+        ys = np.arange(lo[1], hi[1] + spacing, spacing)
+        lattice = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+        out.append(lattice[geometry.point_in_polygon(lattice, poly)])
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def cover_holes(scene, raised: np.ndarray) -> np.ndarray:
+    """`raised` (N, N) bool with the grid points added that make S_z > 0 on every obstacle.
+
+    S_z(u, v) > 0 exactly where some raised control point (i, j) has N_i(u) N_j(v) > 0: in knot
+    span k (clamped uniform knots, S = N - p spans, k = floor(u S)) those are i = k .. k + p.
+    Every obstacle point (`obstacle_samples`, a quarter span apart) whose (p + 1) x (q + 1) block
+    holds no raised point gets its nearest grid point raised, which lies in that block (its index
+    round(u (N - 1)) is within k .. k + p for p >= 1), so the point is then seen.
+    """
+    n = scene.grid
+    p, q = scene.degree
+    spacing = scene.size / (n - max(p, q)) / 4.0
+    pts = obstacle_samples(scene, spacing)
+    if len(pts) == 0:
+        return raised
+    uv = np.clip(scene.to_unit(pts), 0.0, 1.0)
+    out = raised.copy()
+    ku = np.minimum(np.floor(uv[:, 0] * (n - p)).astype(int), n - p - 1)
+    kv = np.minimum(np.floor(uv[:, 1] * (n - q)).astype(int), n - q - 1)
+    seen = np.zeros(len(pts), bool)
+    for a in range(p + 1):
+        for b in range(q + 1):
+            seen |= raised[ku + a, kv + b]
+    near_u = np.rint(uv[~seen, 0] * (n - 1)).astype(int)
+    near_v = np.rint(uv[~seen, 1] * (n - 1)).astype(int)
+    out[near_u, near_v] = True
+    return out

@@ -8,7 +8,7 @@ from jaxbump import surface_height
 from jaxbump.objective import bump_height
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
-from jaxbump.surface import basis_table, cover_margin, knot_vector, z_values
+from jaxbump.surface import basis_table, knot_vector, z_values
 
 DEGREES = [(1, 1), (2, 2), (3, 3), (1, 2), (3, 1), (2, 3)]
 
@@ -75,16 +75,15 @@ def test_surface_properties(configs, name):
     pts = rng.random((20000, 2)).astype(np.float32)
     h = np.asarray(bump_height(problem, jnp.asarray(pts)))
     assert h.min() >= -1e-6 and h.max() <= scene.obstacle_height + 1e-6
-    # far (> 3 grid cells beyond the raised grid points) from every obstacle it is exactly flat
+    # far (> 3 grid cells) from every obstacle the surface is exactly flat
     from jaxbump.geometry import point_in_polygon, polygon_boundary_distance
 
     world = scene.origin + scene.size * pts.astype(float)
     cell = scene.size / (scene.grid - 1)
     far = np.ones(len(pts), bool)
     for poly in scene.obstacles:
-        # "cover" rasterization raises grid points up to cover_margin outside an obstacle
-        reach = 3 * cell + cover_margin(scene)
-        near = point_in_polygon(world, poly) | (polygon_boundary_distance(world, poly) < reach)
+        # ("cover" raises grid points within a cell of an obstacle only where it has a hole)
+        near = point_in_polygon(world, poly) | (polygon_boundary_distance(world, poly) < 3 * cell)
         far &= ~near
     assert far.sum() > 1000
     assert np.all(h[far] == 0.0)
