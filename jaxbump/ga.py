@@ -111,9 +111,10 @@ class GAConfig(NamedTuple):
                       the best `migrants` of each island replace the worst of the next one
                       (a ring). Independent islands keep several basins of a multimodal problem
                       alive where one population converges on one.
-    constraint:       "penalty" (collisions are the Flat term of E; see violation_price) or "deb" (Deb's constraint domination: a feasible individual, whose
-                      violation is at most FEASIBLE_VIOLATION, beats an infeasible one; feasible
-                      ones compare by E, infeasible ones by violation, then E). Used by selection,
+    constraint:       "penalty" (collisions are the Flat term of E; see violation_price) or
+                      "deb" (Deb's constraint domination: a feasible individual, whose violation
+                      is at most FEASIBLE_VIOLATION, beats an infeasible one; feasible ones
+                      compare by E, infeasible ones by violation, then E), used by selection,
                       elitism, migration, the best-so-far and the memetic write-back.
                       "feasible_first": feasible ones first, then everyone by E. Both measured
                       worse than "penalty" on Scene II (README), so opt-in.
