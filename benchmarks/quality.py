@@ -33,6 +33,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 from cli_args import parse_seeds, parse_sets  # noqa: E402  (benchmarks/, the script's folder)
 
 from jaxbump import generate, oracle, solve  # noqa: E402
+from jaxbump.baseline import candidate_dp, euclidean_tour  # noqa: E402
+from jaxbump.objective import cycle_time  # noqa: E402
+from jaxbump.problem import make_problem  # noqa: E402
 from jaxbump.scene import parse_scene  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -90,6 +93,12 @@ def main():
     parser.add_argument("--again", action="store_true", help="--long also where one is known")
     parser.add_argument(
         "--schema-weights", action="store_true", help="drop the scenes' weights (schema defaults)"
+    )
+    parser.add_argument(
+        "--decoupled",
+        action="store_true",
+        help="also the decoupled baselines on the shortest Euclidean tour (candidate DP, and the "
+        "configuration-only GA with the same preset and seed)",
     )
     args = parser.parse_args()
     overrides = parse_sets(args.set)
@@ -149,6 +158,10 @@ def main():
         "within_0.1%",
         "wall_time_s",
         "generations",
+        "decoupled_dp",
+        "decoupled_dp_ok",
+        "decoupled_ga",
+        "decoupled_ga_ok",
     ]
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
@@ -178,6 +191,8 @@ def main():
                         wall_time_s=r.wall_time_s,
                         generations=r.generations,
                     )
+                    if args.decoupled and kind != "free2":
+                        row.update(decoupled(scene, preset, seed, overrides, best))
                     rows.append(row)
                     writer.writerow(row)
                     f.flush()
@@ -201,6 +216,23 @@ def main():
         figure(rows, out / f"quality{tag}.png")
 
 
+def decoupled(scene, preset, seed, overrides, best) -> dict:
+    """The two decoupled baselines on the shortest Euclidean tour: their cycle times and
+    whether each is ok (they may lower the best known too)."""
+    tour = euclidean_tour(scene)
+    plan, check = candidate_dp(scene, tour, seed=seed)
+    dp = float(cycle_time(make_problem(scene), plan))
+    dp_ok = check.collision_free and check.max_position_error <= 1e-3 * scene.size
+    g = solve(scene, seed=seed, preset=preset, tour=tour, **overrides).result
+    ga_ok = g.collision_free and g.max_position_error <= 1e-3 * scene.size
+    for value, ok, how in ((dp, dp_ok, "candidate DP"), (g.cycle_time, ga_ok, "config GA")):
+        if _lower(best, scene.name, value, ok, f"decoupled {how} seed {seed}, tour {tour}"):
+            save_best(best)
+    return dict(
+        decoupled_dp=dp, decoupled_dp_ok=dp_ok, decoupled_ga=g.cycle_time, decoupled_ga_ok=ga_ok
+    )
+
+
 def _lower(best, name, cycle_time, ok, source) -> bool:
     if not ok or cycle_time >= best.get(name, {}).get("cycle_time", float("inf")):
         return False
@@ -210,18 +242,28 @@ def _lower(best, name, cycle_time, ok, source) -> bool:
 
 def summary(rows) -> str:
     lines = [
-        "| scene | reference | preset | ok | within 0.1% | gap median / max | median wall (s) |",
-        "|---|---|---|---|---|---|---|",
+        "| scene | reference | preset | ok | within 0.1% | gap median / max | cycle time min / "
+        "median / max (s) | decoupled DP median (s) | decoupled GA median (s) | median wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key in dict.fromkeys((r["scene"], r["preset"]) for r in rows):
         sub = [r for r in rows if (r["scene"], r["preset"]) == key]
         gaps = [r["gap"] for r in sub if r["ok"]]
         gap = f"{100 * statistics.median(gaps):.2f}% / {100 * max(gaps):.2f}%" if gaps else "-"
         ref = sub[0]
+        tcs = [r["cycle_time"] for r in sub if r["ok"]]
+        spread = f"{min(tcs):.3f} / {statistics.median(tcs):.3f} / {max(tcs):.3f}" if tcs else "-"
+
+        def median_of(field, ok_field, sub=sub):
+            vals = [r[field] for r in sub if r.get(field) is not None and r.get(ok_field)]
+            return f"{statistics.median(vals):.3f}" if vals else "-"
+
         lines.append(
             f"| {key[0]} | {ref['reference']:.4f} s ({ref['reference_kind']}) | {key[1]} | "
             f"{sum(r['ok'] for r in sub)}/{len(sub)} | "
-            f"{sum(r['within_0.1%'] for r in sub)}/{len(sub)} | {gap} | "
+            f"{sum(r['within_0.1%'] for r in sub)}/{len(sub)} | {gap} | {spread} | "
+            f"{median_of('decoupled_dp', 'decoupled_dp_ok')} | "
+            f"{median_of('decoupled_ga', 'decoupled_ga_ok')} | "
             f"{statistics.median(r['wall_time_s'] for r in sub):.1f} |"
         )
     return "\n".join(lines)

@@ -83,3 +83,38 @@ def test_improve_is_never_worse_than_its_start(configs):
             return float(objective.cycle_time(problem, plan)) + price * float(v)
 
         assert dp_cost(new) <= dp_cost(chrom) * (1 + 1e-5) + 1e-3
+
+
+def _circle_scene(m, order):
+    from jaxbump.scene import parse_scene
+
+    angles = 2 * np.pi * np.asarray(order) / m
+    tasks = "".join(
+        f"[[task]]\npoint = [{float(4 * np.cos(a))!r}, {float(4 * np.sin(a))!r}]\n"
+        for a in angles.tolist()
+    )
+    text = (
+        'name = "circle"\n[workspace]\norigin = [-10.0, -10.0]\nsize = 20.0\n[robot]\n'
+        "base = [0.0, 0.0]\nlink_lengths = [3.0, 3.0]\njoint_velocity = 0.6\n" + tasks
+    )
+    return parse_scene(text, source="circle")
+
+
+def test_euclidean_tour_follows_points_on_a_circle():
+    """Points on a circle, listed out of order: the shortest tour goes round the circle."""
+    from jaxbump.baseline import euclidean_tour
+
+    for m, order in ((6, [0, 3, 1, 5, 2, 4]), (12, [0, 7, 2, 9, 4, 11, 6, 1, 8, 3, 10, 5])):
+        tour = euclidean_tour(_circle_scene(m, order))  # m = 12 takes the 2-opt path
+        assert sorted(tour) == list(range(1, m + 1))
+        steps = np.diff([order[t - 1] for t in tour + tour[:1]]) % m
+        assert set(steps.tolist()) in ({1}, {m - 1})
+
+
+def test_candidate_dp_puts_every_tip_on_its_point(configs):
+    from jaxbump.baseline import candidate_dp
+
+    scene = load_scene(configs / "scene1.toml")
+    plan, check = candidate_dp(scene, [1, 3, 2], num_candidates=8, motion_samples=2)
+    assert np.asarray(plan.tour).tolist() == [0, 2, 1]
+    assert check.max_position_error < 2e-5 * scene.size
