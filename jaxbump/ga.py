@@ -44,7 +44,6 @@ PRESETS = {
         "migrants": 2,
         "constraint": "penalty",
         "violation_price": 0.0,
-        "posture_shift": 0.0,
     },
     "default": {
         "encoding": "keyed",
@@ -62,7 +61,6 @@ PRESETS = {
         "migrants": 2,
         "constraint": "penalty",
         "violation_price": 300.0,
-        "posture_shift": 0.0,
     },
 }
 
@@ -123,9 +121,6 @@ class GAConfig(NamedTuple):
                       energy is max(w2, w1 violation_price), so the weights can raise the price
                       of touching an obstacle but not lower it (0: w2 as given, the paper).
                       Reported objectives stay eq. 9.
-    posture_shift:    probability that a child's task configurations all move by one random
-                      N(0, SHIFT_SIGMA^2) vector together (the repair then puts the tips back):
-                      a whole plan crosses between basins of the IK manifolds (0: off).
     devices:          the population axis is sharded over the first `devices` devices (a Mesh
                       with the axis "pop"): every individual's variation runs where it lives and
                       the evaluation is a shard_map, each device evaluating its own shard.
@@ -155,7 +150,6 @@ class GAConfig(NamedTuple):
     devices: int = 1
     constraint: str = "penalty"
     violation_price: float = 300.0
-    posture_shift: float = 0.0
 
 
 class ConfigError(ValueError):
@@ -475,24 +469,6 @@ def _mutate(
     return chrom_lib.with_flat_angles(c._replace(tour=tour), genes)
 
 
-# Standard deviation (rad) of a posture shift: basins of one task point's IK manifold that the
-# joint limits separate lie a radian or more apart.
-SHIFT_SIGMA = 0.5
-
-
-def _shift_posture(key, problem: Problem, c: Chromosome, rate):
-    """With probability `rate` one N(0, SHIFT_SIGMA^2) vector is added to every task
-    configuration (kept in the limits; the repair then puts the tips back): the whole plan moves
-    along the task points' IK manifolds together, keeping its joint differences. Gene-wise
-    mutation moves one task at a time, and a plan half-way between two coherent basins is
-    slower than either, so a coherent plan rarely reaches another one gene by gene."""
-    key_do, key_step = jax.random.split(key)
-    shift = SHIFT_SIGMA * jax.random.normal(key_step, problem.joint_lo.shape, c.task.dtype)
-    moved = chrom_lib.in_limits(problem, c.task + shift)
-    do = jax.random.uniform(key_do) < rate
-    return c._replace(task=jnp.where(do, moved, c.task))
-
-
 def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
     """One generation. Returns (state, Metrics)."""
     key, key_select, key_cross, key_mutate = jax.random.split(state.key, 4)
@@ -531,13 +507,6 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         not config.fixed_tour,
         config.elbow_flip,
     )
-    if config.posture_shift:
-        children = jax.vmap(_shift_posture, in_axes=(0, None, 0, None))(
-            jax.random.split(jax.random.fold_in(key_mutate, 1), size),
-            problem,
-            children,
-            config.posture_shift,
-        )
     if config.repair:
         children = chrom_lib.repair_population(problem, children, config.encoding)
     if config.two_opt and not config.fixed_tour:

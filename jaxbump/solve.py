@@ -84,7 +84,6 @@ class Settings(NamedTuple):
     migrants: int
     constraint: str
     violation_price: float
-    posture_shift: float
     variant: str
     refine_every: int
     refine_top: int
@@ -125,7 +124,6 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
         migrants=s.migrants,
         constraint=s.constraint,
         violation_price=s.violation_price,
-        posture_shift=s.posture_shift,
         refine_every=s.refine_every if s.variant == "memetic" else 0,
         refine_top=s.refine_top,
         refine_steps=s.refine_steps,
