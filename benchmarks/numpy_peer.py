@@ -134,8 +134,12 @@ class Peer:
             angles = np.clip(angles, self.lo, self.hi)
         return ordered, angles
 
-    def terms(self, tour, task, inter, encoding="keyed", motion_samples=0) -> PeerTerms:
-        """Every individual's terms; arrays with a leading population axis P."""
+    def terms(
+        self, tour, task, inter, encoding="keyed", motion_samples=0, violation_price=0.0
+    ) -> PeerTerms:
+        """Every individual's terms; arrays with a leading population axis P. With
+        violation_price > 0 the search energy weighs Flat (and the motion samples) by
+        max(w2, w1 violation_price) instead of w2 (eq. 9 itself is unchanged)."""
         tour = np.asarray(tour, np.int64)
         task = np.asarray(task, self.dtype)
         inter = np.asarray(inter, self.dtype)
@@ -150,15 +154,18 @@ class Peer:
         d = np.sum(miss * miss, axis=(-2, -1))
         w = self.weights
         energy = w[0] * tc + w[1] * flat + w[2] * d
-        search = energy
+        w_flat = max(w[1], w[0] * self.dtype.type(violation_price)) if violation_price else w[1]
+        search = energy + (w_flat - w[1]) * flat
         if motion_samples:
             frac = np.arange(1, motion_samples + 1, dtype=self.dtype) / (motion_samples + 1)
             inner = seq[:, None] + frac[None, :, None, None] * delta[:, None]
-            search = energy + w[1] * self.config_flatness(inner).sum(axis=(-2, -1))
+            search = search + w_flat * self.config_flatness(inner).sum(axis=(-2, -1))
         search = np.where(np.isnan(search), np.inf, search)
         return PeerTerms(search, energy, tc, flat, d)
 
-    def search_energy(self, tour, task, inter, encoding="keyed", motion_samples=0, batch=1000):
+    def search_energy(
+        self, tour, task, inter, encoding="keyed", motion_samples=0, batch=1000, violation_price=0.0
+    ):
         """(P,) search energies, computed `batch` individuals at a time (bounded memory)."""
         out = [
             self.terms(
@@ -167,6 +174,7 @@ class Peer:
                 inter[i : i + batch],
                 encoding,
                 motion_samples,
+                violation_price,
             ).search_energy
             for i in range(0, len(tour), batch)
         ]

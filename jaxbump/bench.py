@@ -137,7 +137,9 @@ def bench(
         peer = peer_module.Peer(scene)
         chroms = [np.asarray(x) for x in population_now]
         peer_s = _median_time(
-            lambda: peer.search_energy(*chroms, s.encoding, s.motion_samples),
+            lambda: peer.search_energy(
+                *chroms, s.encoding, s.motion_samples, violation_price=s.violation_price
+            ),
             max(1, min(repeats, 3)),
         )
         out["numpy_evaluations_per_s"] = population / peer_s

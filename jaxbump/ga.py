@@ -328,6 +328,11 @@ EVAL_BATCH = 1024
 
 
 def evaluate_population(problem: Problem, population: Chromosome, config: GAConfig):
+    """(P,) search energies of a population (the first half of `evaluate_terms`)."""
+    return evaluate_terms(problem, population, config)[0]
+
+
+def evaluate_terms(problem: Problem, population: Chromosome, config: GAConfig):
     """(P,) search energies and (P,) violations of a population (`search_terms`): a lax.map
     over equal batches of at most EVAL_BATCH individuals, each batch vmapped (the last batch
     padded with copies of the last individual, so the objective is compiled once, not once more
@@ -349,22 +354,27 @@ def evaluate_population(problem: Problem, population: Chromosome, config: GAConf
 
 
 def population_energy(problem: Problem, population: Chromosome, config: GAConfig):
+    """(P,) search energies (the first half of `population_terms`)."""
+    return population_terms(problem, population, config)[0]
+
+
+def population_terms(problem: Problem, population: Chromosome, config: GAConfig):
     """(P,) search energies and violations; with config.devices > 1 a shard_map, each device
-    evaluating the individuals of its own shard (`evaluate_population` on P / devices)."""
+    evaluating the individuals of its own shard (`evaluate_terms` on P / devices)."""
     if config.devices > 1:
         P = jax.sharding.PartitionSpec
         return jax.shard_map(
-            partial(evaluate_population, config=config),
+            partial(evaluate_terms, config=config),
             mesh=mesh(config),
             in_specs=(P(), P("pop")),
             out_specs=(P("pop"), P("pop")),
         )(problem, population)
-    return evaluate_population(problem, population, config)
+    return evaluate_terms(problem, population, config)
 
 
 def _evaluate(problem, population, config):
     """(energy, violation) of every individual, (P,) each."""
-    return population_energy(problem, population, config)
+    return population_terms(problem, population, config)
 
 
 def take(tree, idx):

@@ -470,6 +470,11 @@ def _check_geometry(scene: Scene, failer):
     for k, poly in enumerate(scene.obstacles):
         if geometry.point_in_polygon(scene.base, poly):
             failer("robot.base")(f"{scene.base.tolist()} lies inside obstacle[{k}]")
+        # the first link starts at the base: an obstacle touching it touches every configuration
+        if float(geometry.polygon_boundary_distance(scene.base, poly)) <= half:
+            failer("robot.base")(
+                f"{scene.base.tolist()} touches obstacle[{k}] (every configuration would)"
+            )
     inner, outer = scene.reach()
     for i, p in enumerate(scene.tasks):
         fail = failer(f"task[{i}].point")

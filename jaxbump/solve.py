@@ -55,6 +55,11 @@ def check_objective(scene: Scene, problem, plan: Plan, config: ga.GAConfig, wher
 
 # Distinct candidates checked exactly, best E first, until one is collision-free.
 NUM_CANDIDATES = 32
+# When the chosen plan collides (exact check), one more run with this many times the motion
+# samples (at least 8 before, at most MAX_MOTION_SAMPLES after), seeded from the best candidates
+# (0: no retry). Its generations count in the result's `generations`.
+RETRY_MOTION_FACTOR = 2
+MAX_MOTION_SAMPLES = 64
 
 
 class Settings(NamedTuple):
@@ -301,10 +306,37 @@ def solve(
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
     plan, check, index = choose(scene, problem, config, pool)
+    runs_done = s.runs
+    if not check.collision_free and RETRY_MOTION_FACTOR and s.preset != "paper":
+        # Before giving up: one more run, as long as one of the others, that samples every move
+        # RETRY_MOTION_FACTOR times as densely, seeded from the best candidates.
+        key, key_retry = jax.random.split(key)
+        denser = RETRY_MOTION_FACTOR * max(config.motion_samples, 8)
+        retry = config._replace(motion_samples=min(MAX_MOTION_SAMPLES, denser))
+        energies, violations = _pool_terms(problem, pool, config)
+        best_first = jnp.argsort(ga.order_key(energies, violations, config))
+        k = min(max(num_seeds, 1), pool.tour.shape[0])
+        state, _ = ga.run(
+            key_retry,
+            problem,
+            params,
+            retry,
+            generations=s.generations,
+            stall_generations=s.stall_generations,
+            chunk=chunk,
+            seeds=ga.take(pool, best_first[:k]),
+            tour=tour,
+        )
+        total_generations += int(state.generation)
+        runs_done += 1
+        pool = jax.tree_util.tree_map(
+            lambda a, b: jnp.concatenate([a, b]), pool, ga.top_individuals(state, NUM_CANDIDATES)
+        )
+        plan, check, index = choose(scene, problem, retry, pool)
     check_objective(scene, problem, plan, config, "for the plan found")
     counts = dict(
         generations=total_generations,
-        evaluations=s.population * (total_generations + s.runs),
+        evaluations=s.population * (total_generations + runs_done),
         seed=s.seed,
     )
     info, ga_result = {}, None

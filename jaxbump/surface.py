@@ -218,11 +218,14 @@ def cover_holes(scene, raised: np.ndarray) -> np.ndarray:
     pts = obstacle_samples(scene, spacing)
     if len(pts) == 0:
         return raised
-    uv = np.clip(scene.to_unit(pts), 0.0, 1.0)
+    uv = scene.to_unit(pts)
+    # outside the square the walls are high already (and an obstacle there must not raise the
+    # edge of the grid)
+    uv = uv[np.all((uv >= 0.0) & (uv <= 1.0), axis=1)]
     out = raised.copy()
     ku = np.minimum(np.floor(uv[:, 0] * (n - p)).astype(int), n - p - 1)
     kv = np.minimum(np.floor(uv[:, 1] * (n - q)).astype(int), n - q - 1)
-    seen = np.zeros(len(pts), bool)
+    seen = np.zeros(len(uv), bool)
     for a in range(p + 1):
         for b in range(q + 1):
             seen |= raised[ku + a, kv + b]

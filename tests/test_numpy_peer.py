@@ -86,7 +86,9 @@ def test_jax_search_energy_equals_numpy_peer(configs, name, encoding, motion_sam
     problem = make_problem(scene)
     population = Chromosome(jnp.asarray(tour), jnp.asarray(task), jnp.asarray(inter))
     ours = jax.jit(ga.evaluate_population, static_argnames="config")(problem, population, config)
-    theirs = peer.terms(tour, task, inter, encoding, motion_samples).search_energy
+    theirs = peer.terms(
+        tour, task, inter, encoding, motion_samples, config.violation_price
+    ).search_energy
     np.testing.assert_allclose(np.asarray(ours), theirs, rtol=2e-5)
 
 
@@ -103,5 +105,7 @@ def test_batched_evaluation_equals_vmap(configs):
     plain = jax.jit(jax.vmap(lambda c: ga.search_energy(problem, c, config)))(population)
     np.testing.assert_allclose(batched, plain, rtol=1e-6)
     np.testing.assert_allclose(
-        batched, peer.terms(tour, task, inter, "keyed", 16).search_energy, rtol=2e-5
+        batched,
+        peer.terms(tour, task, inter, "keyed", 16, config.violation_price).search_energy,
+        rtol=2e-5,
     )

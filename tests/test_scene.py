@@ -141,3 +141,53 @@ def test_link_width_grows_obstacles_for_tasks():
     parse_scene(text)  # 0.2 from the obstacle: fine without width
     with pytest.raises(SceneError, match="link_width/2"):
         parse_scene(text.replace("joint_velocity = 0.6", "joint_velocity = 0.6\nlink_width = 0.5"))
+
+
+_DEGENERATE_BASE = """name = "t"
+[workspace]
+origin = [-10.0, -10.0]
+size = 20.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [3.0, 3.0]
+joint_velocity = 0.6
+[[task]]
+point = [4.0, 1.0]
+[[task]]
+point = [-4.0, 1.0]
+"""
+
+
+@pytest.mark.parametrize(
+    "polygon,width,message",
+    [
+        ("[[1.0, 3.0], [2.0, 3.0], [2.0, 3.0], [1.5, 4.0]]", 0.0, "coincide"),
+        ("[[1.0, 3.0], [1.5, 3.0], [2.0, 3.0]]", 0.0, "zero area"),
+        ("[[0.0, 0.0], [1.0, 0.0], [0.5, -1.0]]", 0.0, "touches obstacle[0]"),
+        ("[[0.2, 0.0], [1.0, 0.0], [0.5, -1.0]]", 0.5, "touches obstacle[0]"),
+        ("[[4.1, 0.8], [5.0, 0.0], [4.5, 2.0]]", 0.5, "within link_width/2 of obstacle[0]"),
+    ],
+)
+def test_degenerate_obstacles_are_refused_with_one_line(polygon, width, message):
+    """Repeated vertices, zero area, an obstacle touching the base (or within link_width/2 of
+    it), a task point within link_width/2 of an obstacle."""
+    text = _DEGENERATE_BASE.replace(
+        "joint_velocity = 0.6", f"joint_velocity = 0.6\nlink_width = {width}"
+    )
+    with pytest.raises(SceneError) as err:
+        parse_scene(text + f"[[obstacle]]\npolygon = {polygon}\n", source="t")
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_collinear_vertices_and_obstacles_outside_are_accepted():
+    """A collinear middle vertex changes nothing; an obstacle wholly outside the workspace
+    raises no grid point (the walls are high there already)."""
+    from jaxbump.surface import z_values
+
+    plain = "[[obstacle]]\npolygon = [[1.0, 3.0], [2.0, 3.0], [1.5, 4.0]]\n"
+    extra = "[[obstacle]]\npolygon = [[1.0, 3.0], [1.5, 3.0], [2.0, 3.0], [1.5, 4.0]]\n"
+    a = z_values(parse_scene(_DEGENERATE_BASE + plain, source="t"))
+    b = z_values(parse_scene(_DEGENERATE_BASE + extra, source="t"))
+    np.testing.assert_array_equal(a, b)
+    outside = "[[obstacle]]\npolygon = [[20.0, 20.0], [21.0, 20.0], [20.5, 21.0]]\n"
+    assert not z_values(parse_scene(_DEGENERATE_BASE + outside, source="t")).any()
