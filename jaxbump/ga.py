@@ -44,6 +44,7 @@ PRESETS = {
         "migrants": 2,
         "constraint": "penalty",
         "violation_price": 0.0,
+        "euclidean_start": False,
     },
     "default": {
         "encoding": "keyed",
@@ -61,6 +62,7 @@ PRESETS = {
         "migrants": 2,
         "constraint": "penalty",
         "violation_price": 300.0,
+        "euclidean_start": False,
     },
 }
 
@@ -383,12 +385,19 @@ def take(tree, idx):
 
 
 def init(
-    key, problem: Problem, config: GAConfig, seeds: Chromosome | None = None, tour=None
+    key,
+    problem: Problem,
+    config: GAConfig,
+    seeds: Chromosome | None = None,
+    tour=None,
+    start_tour=None,
 ) -> GAState:
     """A random initial population; `seeds` (leading axis k <= P) replace the first k.
 
     With config.repair the task configurations are solved analytically from random proximal
-    joints, so D starts near 0 (the analytic-IK initialization).
+    joints, so D starts near 0 (the analytic-IK initialization). `start_tour` (M,) int32,
+    0-based: every individual starts on that tour (tours stay free to change), unless its first
+    entry is negative (then the tours are random: one compiled init serves both).
     """
     check_config(config)
     key, key_pop = jax.random.split(key)
@@ -401,6 +410,10 @@ def init(
             raise ValueError("config.fixed_tour needs the tour (0-based ids)")
         fixed = jnp.broadcast_to(jnp.asarray(tour, jnp.int32), population.tour.shape)
         population = population._replace(tour=fixed)
+    elif start_tour is not None:
+        start = jnp.broadcast_to(jnp.asarray(start_tour, jnp.int32), population.tour.shape)
+        use = jnp.asarray(start_tour)[0] >= 0
+        population = population._replace(tour=jnp.where(use, start, population.tour))
     if config.repair:
         population = chrom_lib.repair_population(problem, population, config.encoding)
     if seeds is not None:
@@ -688,15 +701,19 @@ class MemoryNeeded(RuntimeError):
     """A population too large for this machine's memory; the message names what it needs."""
 
 
-def memory_needed(problem: Problem, config: GAConfig, chunk: int, tour=None) -> int:
+def memory_needed(
+    problem: Problem, config: GAConfig, chunk: int, tour=None, start_tour=None
+) -> int:
     """Bytes one compiled chunk of generations needs: its arguments, outputs and temporaries,
     by XLA's own account of the compiled program (nothing is allocated to find out, and the
     compiled chunk is the one `run` then calls, from the compilation cache)."""
-    state = jax.eval_shape(lambda k: init(k, problem, config, None, tour), jax.random.key(0))
+    state = jax.eval_shape(
+        lambda k: init(k, problem, config, None, tour, start_tour), jax.random.key(0)
+    )
     params = make_params()
     stats = []
     for lowered in (
-        init_jit.lower(jax.random.key(0), problem, config, None, tour),
+        init_jit.lower(jax.random.key(0), problem, config, None, tour, start_tour),
         run_chunk.lower(
             state, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
         ),
@@ -732,10 +749,10 @@ def available_memory() -> int | None:
     return None
 
 
-def check_memory(problem: Problem, config: GAConfig, chunk: int, tour=None) -> int:
+def check_memory(problem: Problem, config: GAConfig, chunk: int, tour=None, start_tour=None) -> int:
     """Raise MemoryNeeded, before any generation runs, when the compiled chunk needs more than
     90% of the available memory. Returns the bytes needed."""
-    need = memory_needed(problem, config, chunk, tour)
+    need = memory_needed(problem, config, chunk, tour, start_tour)
     have = available_memory()
     if have is not None and need > 0.9 * have:
         gib = 2.0**30
@@ -760,6 +777,7 @@ def run(
     on_chunk: Callable[[GAState, Metrics], None] | None = None,
     tour=None,
     state: GAState | None = None,
+    start_tour=None,
 ):
     """One GA run to termination: `generations` generations, or `stall_generations` without a
     change of the best chromosome, whichever comes first.
@@ -770,7 +788,7 @@ def run(
     Returns (final GAState, Metrics as NumPy arrays over the generations actually run).
     """
     if state is None:
-        state = init_jit(key, problem, config, seeds, tour)
+        state = init_jit(key, problem, config, seeds, tour, start_tour)
     history = []
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
     while not bool(finished(state, max_gen, max_stall)):

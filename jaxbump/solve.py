@@ -89,6 +89,7 @@ class Settings(NamedTuple):
     migrants: int
     constraint: str
     violation_price: float
+    euclidean_start: bool
     variant: str
     refine_every: int
     refine_top: int
@@ -224,7 +225,9 @@ def solve(
             lambda k: ga.init(k, problem, config, None, tour), jax.random.key(0)
         )
         ck = checkpoint_lib.load(resume, problem=problem, settings=s, template=template, tour=fixed)
-    ga.check_memory(problem, config, chunk, tour)  # compiles the chunk `run` calls (cached)
+    starts = start_tours(scene, s, fixed=tour is not None)
+    # compiles the chunk `run` calls, and the first run's init (cached)
+    ga.check_memory(problem, config, chunk, tour, starts[0])
     key = jax.random.key(s.seed) if ck is None else ck.key
     first_run = 0 if ck is None else ck.run
     candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
@@ -296,6 +299,7 @@ def solve(
             on_chunk=on_chunk,
             tour=tour,
             state=state0,
+            start_tour=starts[min(run, 1)],
         )
         total_generations += int(state.generation)
         candidates.append(ga.top_individuals(state, 1))
@@ -359,6 +363,19 @@ def solve(
 
 
 _pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)
+
+
+def start_tours(scene: Scene, s: Settings, *, fixed: bool = False):
+    """(first run's, later runs') `start_tour` arrays for ga.init: with euclidean_start the
+    first run's population all starts on the shortest Euclidean tour (baseline.euclidean_tour),
+    so the joint search begins where the decoupled one does and goes on from there; later runs
+    (and every run with a fixed tour or without the option) start on random tours (-1s)."""
+    from jaxbump.baseline import euclidean_tour
+
+    none = jnp.full((scene.num_tasks,), -1, jnp.int32)
+    if not s.euclidean_start or fixed:
+        return none, none
+    return jnp.asarray(np.asarray(euclidean_tour(scene)) - 1, jnp.int32), none
 
 
 def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):

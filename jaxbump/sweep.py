@@ -50,6 +50,7 @@ from jaxbump.solve import (
     make_result,
     memetic_info,
     settings,
+    start_tours,
 )
 
 RATES = ("crossover_rate", "mutation_rate", "mutation_sigma")
@@ -234,8 +235,9 @@ def batches(spec: SweepSpec) -> list[list[RunSpec]]:
 # The batched GA: ga.init and ga.chunk_generations vmapped over runs.
 
 
-def _init_batch(keys, problems, seeds, *, config):
-    return jax.vmap(lambda k, p, s: ga.init(k, p, config, s))(keys, problems, seeds)
+def _init_batch(keys, problems, seeds, starts, *, config):
+    init = lambda k, p, s, t: ga.init(k, p, config, s, None, t)  # noqa: E731
+    return jax.vmap(init)(keys, problems, seeds, starts)
 
 
 def _chunk_batch(states, problems, params, max_gen, max_stall, *, config, length):
@@ -287,8 +289,16 @@ def _batch_inputs(runs: list[RunSpec], spec: SweepSpec):
 
 def initial_states(runs: list[RunSpec], spec: SweepSpec) -> ga.GAState:
     """The first run's initial populations of a batch (GAState with a leading run axis)."""
-    _, config, problems, keys = _batch_inputs(runs, spec)
-    return init_batch(_next_keys(keys)[1], problems, None, config=config)
+    sets, config, problems, keys = _batch_inputs(runs, spec)
+    return init_batch(_next_keys(keys)[1], problems, None, _starts(runs, sets, 0), config=config)
+
+
+def _starts(runs, sets, run: int):
+    """(runs, M) start tours of a batch's `run`-th GA run, as solve draws them
+    (solve.start_tours)."""
+    return jnp.stack(
+        [start_tours(r.scene, s)[min(run, 1)] for r, s in zip(runs, sets, strict=True)]
+    )
 
 
 def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk=None):
@@ -308,7 +318,7 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     seeds, candidates, total = None, [], np.zeros(len(runs), int)
     for run in range(s0.runs):
         keys, run_keys = _next_keys(keys)
-        states = init_batch(run_keys, problems, seeds, config=config)
+        states = init_batch(run_keys, problems, seeds, _starts(runs, sets, run), config=config)
         if run == 0:
             _check_memory(states, problems, params, (max_gen, max_stall), config, chunk, len(runs))
         while not np.all(np.asarray(ga.finished(states, max_gen, max_stall))):

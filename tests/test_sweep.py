@@ -11,7 +11,7 @@ from jaxbump import ga, load_result, load_scene, verify
 from jaxbump import sweep as sweep_lib
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
-from jaxbump.solve import config_of
+from jaxbump.solve import config_of, start_tours
 
 SMALL = "[ga]\npopulation = 64\ngenerations = 20\nstall_generations = 20\nruns = 1\n"
 
@@ -57,11 +57,12 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
     for b, run in enumerate(batch):
         s = sweep_lib._settings(run, spec_obj)
         _, key_run = jax.random.split(jax.random.key(s.seed))
-        one = ga.init_jit(key_run, problem, config_of(scene, s))
+        start = start_tours(scene, s)[0]  # the first run starts on the Euclidean tour
+        one = ga.init_jit(key_run, problem, config_of(scene, s), None, None, start)
         np.testing.assert_array_equal(states.population.tour[b], one.population.tour)
         np.testing.assert_allclose(states.population.task[b], one.population.task, atol=1e-5)
         np.testing.assert_allclose(states.energy[b], one.energy, rtol=1e-4)
-    assert not np.array_equal(states.population.tour[0], states.population.tour[2])
+    assert not np.array_equal(states.population.task[0], states.population.task[2])
 
 
 @pytest.mark.parametrize(
