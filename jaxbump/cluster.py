@@ -40,13 +40,6 @@ VIOLATION_PRICE = 1e5
 BAD = 1e3
 
 
-def move_time(problem: Problem, a, b) -> jax.Array:
-    """Eq. 6 time of the direct joint-space move a -> b, (...,) s; (..., n) configurations
-    (broadcast against each other)."""
-    delta = objective.joint_delta(a, b, problem.continuous)
-    return jnp.max(jnp.abs(delta) / problem.joint_velocity, axis=-1)
-
-
 def leg_cost(problem: Problem, a, b, offsets, motion_samples: int):
     """(time s, violation) of the leg a -> b (n,) through r intermediates placed as the keyed
     encoding places them (the straight joint-space line plus `offsets` (r, n), kept in the
