@@ -267,16 +267,7 @@ def search_terms(problem: Problem, chrom: Chromosome, config: GAConfig):
     config.violation_price, Flat weighs `objective.flat_weight` instead of w2. NaN becomes +inf so
     it never wins."""
     plan = chrom_lib.decode(problem, chrom, config.encoding)
-    t = objective.terms(problem, plan)
-    e, v = t.energy, t.flatness
-    w_flat = objective.flat_weight(problem.weights, config.violation_price)
-    if config.violation_price:
-        e = e + (w_flat - problem.weights[1]) * v  # exactly 0 where w2 is the larger
-    if config.motion_samples:
-        motion = objective.motion_flatness(problem, plan, config.motion_samples)
-        e = e + w_flat * motion
-        v = v + motion
-    return jnp.where(jnp.isnan(e), jnp.inf, e), jnp.where(jnp.isnan(v), jnp.inf, v)
+    return objective.search_terms(problem, plan, config.motion_samples, config.violation_price)
 
 
 def search_energy(problem: Problem, chrom: Chromosome, config: GAConfig) -> jax.Array:

@@ -155,14 +155,7 @@ def surrogate_energy(problem: Problem, chrom: Chromosome, temperature, config: R
 def true_energy(problem: Problem, chrom: Chromosome, config: RefineConfig) -> jax.Array:
     """The search energy the GA uses (ga.search_energy), NaN as +inf."""
     plan = chrom_lib.decode(problem, chrom, config.encoding)
-    t = objective.terms(problem, plan)
-    e = t.energy
-    w_flat = objective.flat_weight(problem.weights, config.violation_price)
-    if config.violation_price:
-        e = e + (w_flat - problem.weights[1]) * t.flatness
-    if config.motion_samples:
-        e = e + w_flat * objective.motion_flatness(problem, plan, config.motion_samples)
-    return jnp.where(jnp.isnan(e), jnp.inf, e)
+    return objective.search_terms(problem, plan, config.motion_samples, config.violation_price)[0]
 
 
 def _tip_misses(problem: Problem, plan: Plan) -> jax.Array:

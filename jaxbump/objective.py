@@ -134,3 +134,22 @@ def motion_flatness(problem: Problem, plan: Plan, num_samples: int) -> jax.Array
     frac = (jnp.arange(1, num_samples + 1, dtype=configs.dtype) / (num_samples + 1))[:, None, None]
     inner = configs[None] + frac * delta[None]  # (m, K, n)
     return jnp.sum(config_flatness(problem, inner))
+
+
+def search_terms(problem: Problem, plan: Plan, motion_samples: int, violation_price: float):
+    """(E, violation) of one plan as the search (ga.search_terms, gradient.true_energy) sees it.
+
+    E is eq. 9 plus the Flat of `motion_samples` configurations inside every move, Flat weighed
+    by `flat_weight` instead of w2 when violation_price > 0; the violation is the Flat part
+    alone (eq. 5 over the M (1 + r) configurations plus the motion samples). NaN becomes +inf
+    so it never wins."""
+    t = terms(problem, plan)
+    e, v = t.energy, t.flatness
+    w_flat = flat_weight(problem.weights, violation_price)
+    if violation_price:
+        e = e + (w_flat - problem.weights[1]) * v  # exactly 0 where w2 is the larger
+    if motion_samples:
+        motion = motion_flatness(problem, plan, motion_samples)
+        e = e + w_flat * motion
+        v = v + motion
+    return jnp.where(jnp.isnan(e), jnp.inf, e), jnp.where(jnp.isnan(v), jnp.inf, v)
