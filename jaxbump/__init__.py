@@ -4,6 +4,7 @@ Implements Xidias, Zacharia & Aspragathos (Robotica 28, 2010): obstacles as bump
 surface, the arm as a polyline on it, and a GA over tour and configurations, all in JAX.
 """
 
+from jaxbump import cache as _cache
 from jaxbump.checker import Verification, verify
 from jaxbump.chromosome import Chromosome
 from jaxbump.export import Trajectory, trajectory
@@ -15,6 +16,8 @@ from jaxbump.result import Result, ResultError, load_result
 from jaxbump.scene import Scene, SceneError, load_scene, parse_scene
 from jaxbump.solve import solve
 from jaxbump.surface import surface_height
+
+_cache.enable_default()
 
 __all__ = [
     "Chromosome",

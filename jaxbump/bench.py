@@ -2,8 +2,10 @@
 
 Compiles once (timed), then times the search objective alone on a population and whole GA
 generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk`), medians over
-repeats, and the NumPy peer (benchmarks/numpy_peer.py) on the same chromosomes in the same
-process. A benchmark, not a test: the figures depend on the machine and its load.
+repeats, and the two peers on the same chromosomes in the same process: the NumPy peer
+(benchmarks/numpy_peer.py) and, when numba is installed (extra `bench`), the native peer
+(benchmarks/native_peer.py, a hand-written prange loop). A benchmark, not a test: the figures
+depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -18,21 +20,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump import ga
+from jaxbump import cache, ga
 from jaxbump.problem import make_problem
 from jaxbump.scene import Scene
 from jaxbump.solve import config_of, settings
 
-PEER_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_peer.py"
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+PEER_PATH = BENCHMARKS / "numpy_peer.py"
+NATIVE_PEER_PATH = BENCHMARKS / "native_peer.py"
 
 
-def load_peer():
-    """The NumPy peer module, or None when the package is installed without benchmarks/."""
-    if not PEER_PATH.is_file():
+def load_peer(path=PEER_PATH):
+    """A peer module (default the NumPy peer), or None when the package is installed without
+    benchmarks/ or, for the native peer, without numba."""
+    if not Path(path).is_file():
         return None
-    spec = importlib.util.spec_from_file_location("jaxbump_numpy_peer", PEER_PATH)
+    spec = importlib.util.spec_from_file_location(f"jaxbump_{Path(path).stem}", path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except ImportError:  # numba not installed
+        return None
     return module
 
 
@@ -59,12 +67,15 @@ def bench(
     preset: str | None = None,
     motion_samples: int | None = None,
     numpy_peer: bool = True,
+    native_peer: bool = True,
     seed: int = 0,
     devices: int = 1,
     islands: int | None = None,
 ) -> dict:
     """Measure; returns the figures as a dict (the keys `jaxbump bench --json` prints).
-    `devices`: the population sharded over this many devices (ga.GAConfig.devices)."""
+    `devices`: the population sharded over this many devices (ga.GAConfig.devices).
+    `compile_s` is warm when the persistent compilation cache (jaxbump/cache.py) already holds
+    the programs; `compilation_cache` says which cache was in use (None: off)."""
     s = settings(
         scene,
         population=population,
@@ -127,6 +138,11 @@ def bench(
         "peak_rss_mb": None,
         "numpy_evaluations_per_s": None,
         "speedup_vs_numpy": None,
+        "native_evaluations_per_s": None,
+        "speedup_vs_native": None,
+        "native_threads": None,
+        "native_compile_s": None,
+        "compilation_cache": None if cache.directory() is None else str(cache.directory()),
         "devices": devices,
         "islands": s.islands,
         "devices_visible": jax.device_count(),
@@ -144,6 +160,21 @@ def bench(
         )
         out["numpy_evaluations_per_s"] = population / peer_s
         out["speedup_vs_numpy"] = out["evaluations_per_s"] / out["numpy_evaluations_per_s"]
+    native_module = load_peer(NATIVE_PEER_PATH) if native_peer else None
+    if native_module is not None:
+        native = native_module.NativePeer(scene)
+        chroms = [np.asarray(x) for x in population_now]
+        kwargs = dict(violation_price=s.violation_price)
+        start = time.perf_counter()
+        native.search_energy(*(x[:2] for x in chroms), s.encoding, s.motion_samples, **kwargs)
+        out["native_compile_s"] = time.perf_counter() - start
+        native_s = _median_time(
+            lambda: native.search_energy(*chroms, s.encoding, s.motion_samples, **kwargs),
+            repeats,
+        )
+        out["native_evaluations_per_s"] = population / native_s
+        out["speedup_vs_native"] = out["evaluations_per_s"] / out["native_evaluations_per_s"]
+        out["native_threads"] = native_module.numba.get_num_threads()
     out["peak_rss_mb"] = peak_rss_mb()
     return out
 

@@ -8,6 +8,7 @@ import os
 import sys
 from pathlib import Path
 
+from jaxbump import cache
 from jaxbump.checker import SolutionError
 from jaxbump.checkpoint import CheckpointError
 from jaxbump.ga import ConfigError, MemoryNeeded
@@ -303,6 +304,7 @@ def _bench(args) -> int:
         preset=args.preset,
         motion_samples=args.motion_samples,
         numpy_peer=not args.no_numpy,
+        native_peer=not args.no_native,
         devices=args.devices,
         islands=args.islands,
     )
@@ -326,6 +328,14 @@ def _bench(args) -> int:
         )
     else:
         print("  numpy peer       not run (--no-numpy, or benchmarks/ is not beside the package)")
+    if f["native_evaluations_per_s"] is not None:
+        print(
+            f"  native peer      {f['native_evaluations_per_s']:,.0f} evaluations/s "
+            f"(numba, {f['native_threads']} threads; jax {f['speedup_vs_native']:.2f}x)"
+        )
+    else:
+        print("  native peer      not run (--no-native, no numba: pip install jaxbump[bench])")
+    print(f"  compilation cache {f['compilation_cache'] or 'off'}")
     print(f"  peak RSS         {f['peak_rss_mb']:.0f} MiB; medians of {f['repeats']} repeats")
     if args.json:
         print(json.dumps(f))
@@ -350,10 +360,30 @@ def _add_parallel_options(p) -> None:
     )
 
 
+def _cache_command(args) -> int:
+    path = cache.directory()
+    if path is None:
+        print("compilation cache: off")
+        return 0
+    files = [f for f in path.glob("*") if f.is_file()]
+    print(f"compilation cache: {path}")
+    print(f"  {len(files)} files, {sum(f.stat().st_size for f in files) / 1e6:.1f} MB")
+    if args.clear:
+        for f in files:
+            f.unlink(missing_ok=True)
+        print("  cleared")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxbump",
         description="Time-optimal task scheduling of planar arms on a B-spline bump surface.",
+    )
+    parser.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="no persistent compilation cache for this run (JAXBUMP_CACHE=off: never)",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="solve a scene with the GA and write DIR/result.json")
@@ -440,9 +470,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intermediate", type=int, help="override the scene's r")
     p.add_argument("--link-samples", type=int, help="override the scene's link samples")
     p.add_argument("--no-numpy", action="store_true", help="skip the NumPy peer")
+    p.add_argument("--no-native", action="store_true", help="skip the numba peer")
     _add_parallel_options(p)
     p.add_argument("--json", action="store_true", help="also print one JSON object, last line")
     p.set_defaults(func=_bench)
+    p = sub.add_parser("cache", help="where the compilation cache is and how big; --clear")
+    p.add_argument("--clear", action="store_true", help="delete every cached executable")
+    p.set_defaults(func=_cache_command)
     p = sub.add_parser("show", help="load a scene and print a summary")
     p.add_argument("scene")
     p.set_defaults(func=_show)
@@ -451,6 +485,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.no_cache:
+        cache.disable()
     minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
     minimum.update({"checkpoint_every": 1, "devices": 1, "islands": 1})
     minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2})

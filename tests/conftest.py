@@ -7,15 +7,16 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# One persistent XLA compilation cache for the whole run: the xdist workers and the CLI
-# subprocesses the tests start (they inherit the environment) compile many of the same programs
-# (a solve of scene 1 at a small population, say); each is then compiled once, not once per
-# process. Set before jax is imported. JAXBUMP_TEST_CACHE= (empty) turns it off.
+# One persistent XLA compilation cache for the whole run (jaxbump/cache.py, the one users get,
+# in a folder of its own): the xdist workers and the CLI subprocesses the tests start (they
+# inherit the environment) compile many of the same programs (a solve of scene 1 at a small
+# population, say); each is then compiled once, not once per process. JAXBUMP_TEST_CACHE=
+# (empty) turns it off.
 _cache = os.environ.setdefault("JAXBUMP_TEST_CACHE", str(ROOT / ".pytest_cache" / "jax"))
 if _cache:
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    os.environ.setdefault("JAXBUMP_CACHE_DIR", _cache)
+else:
+    os.environ.setdefault("JAXBUMP_CACHE", "off")
 CONFIGS = ROOT / "configs"
 
 

@@ -111,9 +111,12 @@ def test_bench_json(configs, capsys):
         "compile_s",
         "peak_rss_mb",
         "numpy_evaluations_per_s",
+        "native_evaluations_per_s",  # numba is in the test extra
+        "speedup_vs_native",
     ):
         assert field in figures, field
         assert figures[field] > 0, field
+    assert figures["native_threads"] >= 1 and "compilation_cache" in figures
     assert figures["population"] == 64
     assert (
         abs(figures["individuals_per_s"] - 64 * figures["generations_per_s"])

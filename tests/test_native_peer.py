@@ -1,0 +1,61 @@
+"""The numba peer (benchmarks/native_peer.py) equals the JAX search energy, as the NumPy peer
+does: it is what `jaxbump bench` measures the compiled batch against, so it must compute the
+same thing."""
+
+import importlib.util
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import ROOT
+from test_numpy_peer import CONTINUOUS, numpy_peer
+
+from jaxbump import ga
+from jaxbump.chromosome import Chromosome
+from jaxbump.problem import make_problem
+from jaxbump.scene import load_scene, parse_scene
+
+pytest.importorskip("numba")
+_spec = importlib.util.spec_from_file_location(
+    "native_peer", ROOT / "benchmarks" / "native_peer.py"
+)
+native_peer = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(native_peer)
+
+
+@pytest.mark.parametrize("name", ["scene1", "scene3", "continuous"])
+@pytest.mark.parametrize("encoding", ["paper", "keyed"])
+@pytest.mark.parametrize("motion_samples", [0, 3])
+def test_native_peer_equals_jax_search_energy(configs, name, encoding, motion_samples):
+    scene = (
+        parse_scene(CONTINUOUS, "continuous.toml")
+        if name == "continuous"
+        else load_scene(configs / f"{name}.toml")
+    )
+    tour, task, inter = numpy_peer.random_population(
+        numpy_peer.Peer(scene), 64, scene.intermediate, encoding, seed=hash(name) % 997
+    )
+    config = ga.GAConfig(
+        population=64,
+        num_intermediate=scene.intermediate,
+        encoding=encoding,
+        motion_samples=motion_samples,
+    )
+    population = Chromosome(jnp.asarray(tour), jnp.asarray(task), jnp.asarray(inter))
+    ours = jax.jit(ga.evaluate_population, static_argnames="config")(
+        make_problem(scene), population, config
+    )
+    native = native_peer.NativePeer(scene).search_energy(
+        tour, task, inter, encoding, motion_samples, violation_price=config.violation_price
+    )
+    assert native.shape == (64,) and native.dtype == np.float32
+    np.testing.assert_allclose(native, np.asarray(ours), rtol=5e-5)
+
+
+def test_native_peer_rejects_an_unknown_encoding(configs):
+    peer = native_peer.NativePeer(load_scene(configs / "scene1.toml"))
+    with pytest.raises(ValueError, match="encoding"):
+        peer.search_energy(
+            np.zeros((1, 3), np.int32), np.zeros((1, 3, 3)), np.zeros((1, 3, 1, 3)), "x"
+        )
