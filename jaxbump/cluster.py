@@ -211,3 +211,149 @@ def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int
     return chrom._replace(
         task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(offsets)
     )
+
+
+# ---- the seed between runs: coherent candidates and legs with detours ----
+
+# Offsets of the sampled detours (radians, N(0, DETOUR_SIGMA^2) per joint and intermediate);
+# detour 0 is the direct move.
+DETOUR_SIGMA = 0.15
+# Damped-least-squares steps (and damping) of `project_onto`.
+PROJECT_STEPS = 30
+PROJECT_DAMPING = 1e-3
+
+
+def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
+    """A configuration with the tip on `target` (2,) near q (n,): damped least squares from q
+    in time-scaled joints (theta_j / thetadot_j, so each step is the least joint *time*), kept
+    in the limits, then `kinematics.reach_task` to land exactly. Returns (config (n,), miss)."""
+    lengths, base, lo, hi = problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi
+    scale = problem.joint_velocity  # theta = scale * s: s in seconds of joint motion
+
+    def step(theta, _):
+        jac = jax.jacfwd(kinematics.tip)(theta, lengths, base) * scale  # d tip / d s
+        err = target - kinematics.tip(theta, lengths, base)
+        ds = jac.T @ jnp.linalg.solve(jac @ jac.T + PROJECT_DAMPING * jnp.eye(2), err)
+        return jnp.clip(theta + scale * ds, lo, hi), None
+
+    theta, _ = jax.lax.scan(step, chrom_lib.in_limits(problem, q), None, length=steps)
+    theta = kinematics.reach_task(theta, target, lengths, base, lo, hi)
+    return theta, jnp.linalg.norm(kinematics.tip(theta, lengths, base) - target)
+
+
+def coherent_candidates(key, problem: Problem, targets, num: int):
+    """`num` configurations per target (T, 2) that belong together: candidate k of every
+    target is the projection (`project_onto`) of one random configuration q_k, so candidates
+    k of two targets are close in joint time whenever both IK manifolds pass near q_k, the
+    posture a whole cycle can keep. (Independent samples per target rarely line up so.)
+    Returns (configs (T, num, n), miss (T, num))."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    q = jax.random.uniform(key, (num, problem.num_joints), lo.dtype, lo, hi)
+    each = jax.vmap(lambda qk, t: project_onto(problem, qk, t), in_axes=(0, None))
+    return jax.lax.map(lambda t: each(q, t), targets)
+
+
+def detour_edges(problem: Problem, configs, detours, motion_samples: int, price):
+    """(cost (M, C, C), which (M, C, C) int32): every leg from candidate a at position i to b
+    at i + 1 costed (`leg_cost`, time + price x violation) through each of the detours
+    (D, r, n) offsets, the cheapest kept (`which` says which detour)."""
+    nxt = jnp.roll(configs, -1, axis=0)
+
+    def leg(a, b):
+        t, v = jax.vmap(lambda off: leg_cost(problem, a, b, off, motion_samples))(detours)
+        cost = t + price * v
+        best = jnp.argmin(cost)
+        return cost[best], best.astype(jnp.int32)
+
+    def layer(x):
+        a_set, b_set = x
+        return jax.lax.map(lambda a: jax.vmap(lambda b: leg(a, b))(b_set), a_set)
+
+    return jax.lax.map(layer, (configs, nxt))
+
+
+def seed_plan(
+    key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
+):
+    """A keyed chromosome for `chrom`'s tour from `num` - 1 coherent candidates per task plus
+    the chromosome's own configurations (slot 0), the cheapest cycle by `cycle_dp` over legs
+    with `detours` sampled detours (`detour_edges`, the direct move among them). Returns
+    (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
+    key_q, key_d = jax.random.split(key)
+    m, n = chrom.task.shape
+    r = chrom.inter.shape[1]
+    targets = problem.tasks[chrom.tour]
+    configs, miss = coherent_candidates(key_q, problem, targets, num - 1)
+    own = chrom.task[chrom.tour]
+    own_miss = jnp.linalg.norm(
+        kinematics.tip(own, problem.link_lengths, problem.base) - targets, axis=-1
+    )
+    configs = jnp.concatenate([own[:, None], configs], axis=1)  # (M, num, n)
+    miss = jnp.concatenate([own_miss[:, None], miss], axis=1)
+    allowed = jnp.maximum(own_miss, 10 * REACH_TOLERANCE)[:, None]
+    node = jnp.where(miss <= allowed, objective.config_flatness(problem, configs), BAD + miss)
+    offsets_d = DETOUR_SIGMA * jax.random.normal(key_d, (detours, r, n), configs.dtype)
+    offsets_d = offsets_d.at[0].set(0.0)
+    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price)
+    choice, cost = cycle_dp(price * node, edge)
+    task = configs[jnp.arange(m), choice]
+    offsets = offsets_d[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
+    seeded = chrom._replace(
+        task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(offsets)
+    )
+    return seeded, cost
+
+
+seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4, 5))
+
+
+# Screening of the tours next to the run's best one: candidates per task, motion samples and
+# detours per leg of its small seed_plan.
+SCREEN_CANDIDATES = 64
+SCREEN_MOTION_SAMPLES = 4
+SCREEN_DETOURS = 16
+# Motion samples per move of the full seed_plan (the next run checks 16 and mends the rest).
+SEED_MOTION_SAMPLES = 8
+# Above this many 2-opt neighbours only adjacent swaps are screened.
+MAX_SCREENED_TOURS = 8
+
+
+def neighbour_tours(tour) -> jax.Array:
+    """(T, M) int32: `tour` (M,) first, then every tour one 2-opt move away (a segment of
+    positions 1..M-1 reversed; position 0 stays, so each cycle appears once per direction), or
+    only the adjacent swaps when those are more than MAX_SCREENED_TOURS. Static shapes: T
+    depends on M only."""
+    m = tour.shape[0]
+    pairs = [(i, j) for i in range(1, m - 1) for j in range(i + 1, m)]
+    if len(pairs) > MAX_SCREENED_TOURS:
+        pairs = [(i, i + 1) for i in range(1, m - 1)]
+    rows = [jnp.arange(m)]
+    for i, j in pairs:
+        idx = list(range(m))
+        idx[i : j + 1] = idx[i : j + 1][::-1]
+        rows.append(jnp.asarray(idx))
+    return tour[jnp.stack(rows)].astype(jnp.int32)
+
+
+def screen_tours(key, problem: Problem, chrom: Chromosome):
+    """(tours (T, M), DP costs (T,)) of `chrom`'s tour and its `neighbour_tours`, each by a
+    small `seed_plan` (SCREEN_CANDIDATES candidates, SCREEN_MOTION_SAMPLES motion samples),
+    the same key for every tour so that they compare on the same candidates."""
+    tours = neighbour_tours(chrom.tour)
+
+    def cost(tour):
+        _, c = seed_plan(
+            key,
+            problem,
+            chrom._replace(tour=tour),
+            SCREEN_CANDIDATES,
+            SCREEN_MOTION_SAMPLES,
+            SCREEN_DETOURS,
+        )
+        return c
+
+    return tours, jax.lax.map(cost, tours)
+
+
+screen_tours_jit = jax.jit(screen_tours)

@@ -45,6 +45,7 @@ PRESETS = {
         "constraint": "penalty",
         "violation_price": 0.0,
         "euclidean_start": False,
+        "cluster_seed": 0,
     },
     "default": {
         "encoding": "keyed",
@@ -63,6 +64,7 @@ PRESETS = {
         "constraint": "penalty",
         "violation_price": 300.0,
         "euclidean_start": False,
+        "cluster_seed": 128,
     },
 }
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxbump import checkpoint as checkpoint_lib
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, objective
+from jaxbump import cluster, ga, objective
 from jaxbump.checker import Verification, verify
 from jaxbump.problem import Plan, make_problem
 from jaxbump.result import Result
@@ -90,6 +90,7 @@ class Settings(NamedTuple):
     constraint: str
     violation_price: float
     euclidean_start: bool
+    cluster_seed: int
     variant: str
     refine_every: int
     refine_top: int
@@ -237,12 +238,16 @@ def solve(
     bar = _progress(scene, s) if progress else None
     seeds = None
     num_seeds = int(s.seeding_fraction * s.population)
+    run_config, run_tour = config, tour
     for run in range(first_run, s.runs):
         resumed = ck is not None and run == ck.run
         key_run = None
         if not resumed:
             key, key_run = jax.random.split(key)
         state0 = ck.state if resumed else None
+        if resumed and run > 0 and _cluster_seeding(s, tour):
+            # the run after a cluster seed keeps the tour it was given (every individual's)
+            run_config, run_tour = config._replace(fixed_tour=True), ck.state.best.tour
         bar_update = _bar_update(bar, scene, problem, config, run, s) if bar is not None else None
         mark = [0 if state0 is None else int(state0.generation), time.perf_counter() - start, 0]
 
@@ -291,13 +296,13 @@ def solve(
             key_run,
             problem,
             params,
-            config,
+            run_config,
             generations=s.generations,
             stall_generations=s.stall_generations,
             chunk=chunk,
             seeds=seeds,
             on_chunk=on_chunk,
-            tour=tour,
+            tour=run_tour,
             state=state0,
             start_tour=starts[min(run, 1)],
         )
@@ -305,6 +310,10 @@ def solve(
         candidates.append(ga.top_individuals(state, 1))
         if num_seeds > 0 and run + 1 < s.runs:
             seeds = ga.top_individuals(state, num_seeds)
+        if _cluster_seeding(s, tour) and run + 1 < s.runs:
+            key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
+            seeds, run_tour = _with_cluster_seed(key_seed, problem, config, state, s.cluster_seed)
+            run_config = config._replace(fixed_tour=True)
     candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
     if bar is not None:
         bar.close()
@@ -360,6 +369,26 @@ def solve(
     result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
     hist = History(**{f: np.concatenate(v) for f, v in hist.items()})
     return Solution(result, plan, check, hist, s, ga_result)
+
+
+def _cluster_seeding(s: Settings, tour) -> bool:
+    """Whether runs after the first start from a cluster seed on a fixed tour (the keyed
+    encoding, the tour not given by the caller)."""
+    return bool(s.cluster_seed) and s.encoding == "keyed" and tour is None
+
+
+def _with_cluster_seed(key, problem, config, state, num):
+    """(seeds, tour) for the next run: the tour that screens best among the run's best tour
+    and its 2-opt neighbours (cluster.screen_tours), and as seeds on it the run's best
+    individual re-planned by the cluster DP (cluster.seed_plan, `num` coherent candidates per
+    task, legs with detours) and the best individual itself moved onto that tour."""
+    key_screen, key_plan = jax.random.split(key)
+    tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best)
+    chosen = tours[int(np.argmin(np.asarray(costs)))]
+    on_it = state.best._replace(tour=chosen)
+    planned, _ = cluster.seed_plan_jit(key_plan, problem, on_it, num, cluster.SEED_MOTION_SAMPLES)
+    seeds = jax.tree_util.tree_map(lambda *x: jnp.stack(x), planned, on_it)
+    return seeds, chosen
 
 
 _pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)

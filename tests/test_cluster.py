@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import cluster, ga, load_scene, objective
+from jaxbump import cluster, ga, kinematics, load_scene, objective
 from jaxbump.chromosome import decode, random_chromosome, repair
 from jaxbump.problem import make_problem
 
@@ -118,3 +118,54 @@ def test_candidate_dp_puts_every_tip_on_its_point(configs):
     plan, check = candidate_dp(scene, [1, 3, 2], num_candidates=8, motion_samples=2)
     assert np.asarray(plan.tour).tolist() == [0, 2, 1]
     assert check.max_position_error < 2e-5 * scene.size
+
+
+def test_project_onto_lands_on_the_point_near_its_start(configs):
+    """A configuration already on the point stays (to float32 rounding); one off it lands on
+    it, within the limits."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    project = jax.jit(lambda q, t: cluster.project_onto(problem, q, t))
+    chrom = repair(problem, random_chromosome(jax.random.key(3), problem, 2, "keyed"), "keyed")
+    for k in range(4):
+        q = chrom.task[k]
+        on, miss = project(q, problem.tasks[k])
+        assert float(miss) < 1e-5
+        np.testing.assert_allclose(np.asarray(on), np.asarray(q), atol=2e-3)
+        far, miss = project(q + 0.4, problem.tasks[(k + 1) % 4])
+        assert float(miss) < 1e-5
+        assert np.all(np.asarray(far) >= np.asarray(problem.joint_lo) - 1e-6)
+        assert np.all(np.asarray(far) <= np.asarray(problem.joint_hi) + 1e-6)
+
+
+def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(configs):
+    """Slot 0 holds the chromosome's own configurations and detour 0 is the direct move, so
+    the DP's cycle costs at most what the own configurations cost with direct legs; the seed
+    keeps the tour and every tip on its point."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    r = scene.intermediate
+    for k in jax.random.split(jax.random.key(11), 2):
+        chrom = repair(problem, random_chromosome(k, problem, r, "keyed"), "keyed")
+        seeded, cost = cluster.seed_plan_jit(k, problem, chrom, 8, 4)
+        np.testing.assert_array_equal(np.asarray(seeded.tour), np.asarray(chrom.tour))
+        direct = chrom._replace(inter=jnp.zeros_like(chrom.inter))
+        task = direct.task[direct.tour]
+        legs = [
+            cluster.leg_cost(problem, task[i], task[(i + 1) % 4], direct.inter[0], 4)
+            for i in range(4)
+        ]
+        nodes = float(jnp.sum(objective.config_flatness(problem, task)))
+        own = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in legs)
+        own += cluster.VIOLATION_PRICE * nodes
+        assert float(cost) <= own * (1 + 1e-5) + 1e-3
+        plan = decode(problem, seeded, "keyed")
+        tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
+            plan.task_configs
+        )
+        np.testing.assert_allclose(tips, problem.tasks[plan.tour], atol=1e-5)
+        # the DP's cost is the search's own (time, violation) of the seed
+        config = ga.GAConfig(population=2, num_intermediate=r, motion_samples=4)
+        _, v = ga.search_terms(problem, seeded, config)
+        want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
+        assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
