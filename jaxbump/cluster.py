@@ -313,6 +313,9 @@ seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4, 5))
 SCREEN_CANDIDATES = 64
 SCREEN_MOTION_SAMPLES = 4
 SCREEN_DETOURS = 16
+# How many of the best screened tours get the full seed_plan (the cheapest plan wins); 2
+# measured no better on Scene II seeds 3-4 (9.52, 9.69 s against 9.25, 9.48 with 1).
+SCREEN_FINALISTS = 1
 # Motion samples per move of the full seed_plan (the next run checks 16 and mends the rest).
 SEED_MOTION_SAMPLES = 8
 # Above this many 2-opt neighbours only adjacent swaps are screened.

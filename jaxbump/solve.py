@@ -378,17 +378,28 @@ def _cluster_seeding(s: Settings, tour) -> bool:
 
 
 def _with_cluster_seed(key, problem, config, state, num):
-    """(seeds, tour) for the next run: the tour that screens best among the run's best tour
-    and its 2-opt neighbours (cluster.screen_tours), and as seeds on it the run's best
-    individual re-planned by the cluster DP (cluster.seed_plan, `num` coherent candidates per
-    task, legs with detours) and the best individual itself moved onto that tour."""
+    """(seeds, tour) for the next run. The run's best tour and its 2-opt neighbours are
+    screened (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
+    individual is re-planned by the cluster DP (cluster.seed_plan, `num` coherent candidates
+    per task, legs with detours), and the finalist whose plan the DP costs least is the tour.
+    Seeds: that plan and the best individual itself moved onto the tour."""
     key_screen, key_plan = jax.random.split(key)
     tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best)
-    chosen = tours[int(np.argmin(np.asarray(costs)))]
-    on_it = state.best._replace(tour=chosen)
-    planned, _ = cluster.seed_plan_jit(key_plan, problem, on_it, num, cluster.SEED_MOTION_SAMPLES)
+    finalists = np.argsort(np.asarray(costs), kind="stable")[: cluster.SCREEN_FINALISTS]
+    plans = [
+        cluster.seed_plan_jit(
+            key_plan,
+            problem,
+            state.best._replace(tour=tours[i]),
+            num,
+            cluster.SEED_MOTION_SAMPLES,
+        )
+        for i in finalists
+    ]
+    planned, _ = min(plans, key=lambda p: float(p[1]))  # the first of equals
+    on_it = state.best._replace(tour=planned.tour)
     seeds = jax.tree_util.tree_map(lambda *x: jnp.stack(x), planned, on_it)
-    return seeds, chosen
+    return seeds, planned.tour
 
 
 _pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)
