@@ -238,6 +238,8 @@ class NativePeer:
 
 
 def main():
+    from numpy_peer import Peer, random_population  # benchmarks/, the script's folder
+
     from jaxbump import load_scene
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -248,11 +250,9 @@ def main():
     args = parser.parse_args()
     scene = load_scene(args.scene)
     peer = NativePeer(scene)
-    rng = np.random.default_rng(0)
-    m, n, r = scene.num_tasks, scene.num_joints, scene.intermediate
-    tour = np.argsort(rng.random((args.population, m)), axis=1).astype(np.int32)
-    task = rng.uniform(peer.lo, peer.hi, (args.population, m, n)).astype(_F)
-    inter = rng.uniform(-0.5, 0.5, (args.population, m, r, n)).astype(_F)
+    tour, task, inter = random_population(
+        Peer(scene), args.population, scene.intermediate, "keyed"
+    )  # the NumPy peer's chromosomes, so the two scripts time the same work
     start = time.perf_counter()
     peer.search_energy(tour[:2], task[:2], inter[:2], "keyed", args.motion_samples)
     compile_s = time.perf_counter() - start

@@ -148,10 +148,10 @@ def bench(
         "devices_visible": jax.device_count(),
         "platform": jax.devices()[0].platform,
     }
+    chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
     peer_module = load_peer() if numpy_peer else None
     if peer_module is not None:
         peer = peer_module.Peer(scene)
-        chroms = [np.asarray(x) for x in population_now]
         peer_s = _median_time(
             lambda: peer.search_energy(
                 *chroms, s.encoding, s.motion_samples, violation_price=s.violation_price
@@ -163,7 +163,6 @@ def bench(
     native_module = load_peer(NATIVE_PEER_PATH) if native_peer else None
     if native_module is not None:
         native = native_module.NativePeer(scene)
-        chroms = [np.asarray(x) for x in population_now]
         kwargs = dict(violation_price=s.violation_price)
         start = time.perf_counter()
         native.search_energy(*(x[:2] for x in chroms), s.encoding, s.motion_samples, **kwargs)

@@ -116,14 +116,21 @@ def candidates(key, problem: Problem, task, targets, sigma, hood: Neighbourhood)
     moved = chrom_lib.in_limits(problem, moved)
     local, local_miss = solve_onto(problem, moved, targets[:, None, :])
     fresh, fresh_miss = ik_samples(key_fresh, problem, targets, hood.fresh)
+    others = jnp.concatenate([local, fresh], axis=1)
+    return _with_own(problem, task, targets, others, jnp.concatenate([local_miss, fresh_miss], 1))
+
+
+def _with_own(problem: Problem, own, targets, others, others_miss):
+    """(configs (M, 1 + C, n), node violation (M, 1 + C)): `own` (M, n) in slot 0, then the
+    `others` (M, C, n), each node charged its Flat, or BAD + miss where its tip misses by more
+    than the own configuration does (D is in E too) and more than 10 REACH_TOLERANCE."""
     own_miss = jnp.linalg.norm(
-        kinematics.tip(task, problem.link_lengths, problem.base) - targets, axis=-1
+        kinematics.tip(own, problem.link_lengths, problem.base) - targets, axis=-1
     )
-    configs = jnp.concatenate([task[:, None], local, fresh], axis=1)
-    miss = jnp.concatenate([own_miss[:, None], local_miss, fresh_miss], axis=1)
-    flat = objective.config_flatness(problem, configs)
-    # a candidate may miss by as much as the configuration it would replace (D is in E too)
+    configs = jnp.concatenate([own[:, None], others], axis=1)
+    miss = jnp.concatenate([own_miss[:, None], others_miss], axis=1)
     allowed = jnp.maximum(own_miss, 10 * REACH_TOLERANCE)[:, None]
+    flat = objective.config_flatness(problem, configs)
     return configs, jnp.where(miss <= allowed, flat, BAD + miss)
 
 
@@ -283,15 +290,8 @@ def seed_plan(
     m, n = chrom.task.shape
     r = chrom.inter.shape[1]
     targets = problem.tasks[chrom.tour]
-    configs, miss = coherent_candidates(key_q, problem, targets, num - 1)
-    own = chrom.task[chrom.tour]
-    own_miss = jnp.linalg.norm(
-        kinematics.tip(own, problem.link_lengths, problem.base) - targets, axis=-1
-    )
-    configs = jnp.concatenate([own[:, None], configs], axis=1)  # (M, num, n)
-    miss = jnp.concatenate([own_miss[:, None], miss], axis=1)
-    allowed = jnp.maximum(own_miss, 10 * REACH_TOLERANCE)[:, None]
-    node = jnp.where(miss <= allowed, objective.config_flatness(problem, configs), BAD + miss)
+    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
+    configs, node = _with_own(problem, chrom.task[chrom.tour], targets, coherent, miss)
     offsets_d = DETOUR_SIGMA * jax.random.normal(key_d, (detours, r, n), configs.dtype)
     offsets_d = offsets_d.at[0].set(0.0)
     price = jnp.asarray(VIOLATION_PRICE, configs.dtype)

@@ -308,12 +308,12 @@ def solve(
         )
         total_generations += int(state.generation)
         candidates.append(ga.top_individuals(state, 1))
-        if num_seeds > 0 and run + 1 < s.runs:
-            seeds = ga.top_individuals(state, num_seeds)
         if _cluster_seeding(s, tour) and run + 1 < s.runs:
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
-            seeds, run_tour = _with_cluster_seed(key_seed, problem, config, state, s.cluster_seed)
+            seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
             run_config = config._replace(fixed_tour=True)
+        elif num_seeds > 0 and run + 1 < s.runs:
+            seeds = ga.top_individuals(state, num_seeds)
     candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
     if bar is not None:
         bar.close()
@@ -377,7 +377,7 @@ def _cluster_seeding(s: Settings, tour) -> bool:
     return bool(s.cluster_seed) and s.encoding == "keyed" and tour is None
 
 
-def _with_cluster_seed(key, problem, config, state, num):
+def _with_cluster_seed(key, problem, state, num):
     """(seeds, tour) for the next run. The run's best tour and its 2-opt neighbours are
     screened (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
     individual is re-planned by the cluster DP (cluster.seed_plan, `num` coherent candidates

@@ -9,12 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import ROOT
-from test_numpy_peer import CONTINUOUS, numpy_peer
+from test_numpy_peer import numpy_peer, peer_scene
 
 from jaxbump import ga
 from jaxbump.chromosome import Chromosome
 from jaxbump.problem import make_problem
-from jaxbump.scene import load_scene, parse_scene
+from jaxbump.scene import load_scene
 
 pytest.importorskip("numba")
 _spec = importlib.util.spec_from_file_location(
@@ -28,11 +28,7 @@ _spec.loader.exec_module(native_peer)
 @pytest.mark.parametrize("encoding", ["paper", "keyed"])
 @pytest.mark.parametrize("motion_samples", [0, 3])
 def test_native_peer_equals_jax_search_energy(configs, name, encoding, motion_samples):
-    scene = (
-        parse_scene(CONTINUOUS, "continuous.toml")
-        if name == "continuous"
-        else load_scene(configs / f"{name}.toml")
-    )
+    scene = peer_scene(configs, name)
     tour, task, inter = numpy_peer.random_population(
         numpy_peer.Peer(scene), 64, scene.intermediate, encoding, seed=hash(name) % 997
     )

@@ -64,15 +64,18 @@ def test_peer_surface_matches_scipy(configs):
     np.testing.assert_allclose(peer.surface(uv[:, 0], uv[:, 1]), spl(uv), atol=1e-12)
 
 
+def peer_scene(configs, name):
+    """A shipped config by name, or "continuous": the continuous-joint scene above."""
+    if name == "continuous":
+        return parse_scene(CONTINUOUS, "continuous.toml")
+    return load_scene(configs / f"{name}.toml")
+
+
 @pytest.mark.parametrize("name", ["scene1", "scene3", "continuous"])
 @pytest.mark.parametrize("encoding", ["paper", "keyed"])
 @pytest.mark.parametrize("motion_samples", [0, 3])
 def test_jax_search_energy_equals_numpy_peer(configs, name, encoding, motion_samples):
-    scene = (
-        parse_scene(CONTINUOUS, "continuous.toml")
-        if name == "continuous"
-        else load_scene(configs / f"{name}.toml")
-    )
+    scene = peer_scene(configs, name)
     peer = numpy_peer.Peer(scene)
     tour, task, inter = numpy_peer.random_population(
         peer, 64, scene.intermediate, encoding, seed=hash((name, encoding)) % 1000
