@@ -104,9 +104,6 @@ class GAConfig(NamedTuple):
     refine_every:     memetic variant: every this many generations the best `refine_top`
                       individuals are refined by gradient (gradient.py, `refine_steps` Adam steps)
                       inside the compiled step and written back (0: off, the pure GA).
-    fixed_tour:       every individual keeps the tour given to `init` (no inversion; Order
-                      Crossover of equal tours is that tour): the GA over configurations only,
-                      the decoupled approach the paper compares against.
     islands:          1: one population, parents drawn from all of it (the paper). I > 1: the
                       population is I islands of population / I individuals; selection and
                       elitism stay inside an island, and every `migration_every` generations
@@ -147,7 +144,6 @@ class GAConfig(NamedTuple):
     refine_every: int = 0
     refine_top: int = 4
     refine_steps: int = 20
-    fixed_tour: bool = False
     islands: int = 1
     migration_every: int = 10
     migrants: int = 2
@@ -205,12 +201,18 @@ class GAParams(NamedTuple):
     crossover_rate, mutation_rate: probabilities (section 5.3).
     mutation_sigma: rad, initial step of the gaussian mutation.
     horizon: generations over which the gaussian step shrinks (the run's generation limit).
+    free_tour: 1 the tours evolve; 0 every individual keeps the tour it has (no inversion, no
+        2-opt; Order Crossover of equal tours is that tour): the GA over configurations only,
+        the decoupled approach the paper compares against, and the run after a cluster seed.
+        Traced, so that a run with a free tour and one with a fixed tour share one compiled
+        chunk (solve.py runs both).
     """
 
     crossover_rate: jax.Array
     mutation_rate: jax.Array
     mutation_sigma: jax.Array
     horizon: jax.Array
+    free_tour: jax.Array
 
 
 class GAState(NamedTuple):
@@ -253,12 +255,15 @@ class Metrics(NamedTuple):
     active: jax.Array  # False for the no-op steps after termination inside a chunk
 
 
-def make_params(crossover_rate=0.75, mutation_rate=0.035, mutation_sigma=0.3, horizon=500):
+def make_params(
+    crossover_rate=0.75, mutation_rate=0.035, mutation_sigma=0.3, horizon=500, free_tour=True
+):
     return GAParams(
         jnp.float32(crossover_rate),
         jnp.float32(mutation_rate),
         jnp.float32(mutation_sigma),
         jnp.float32(horizon),
+        jnp.float32(free_tour),
     )
 
 
@@ -382,15 +387,14 @@ def init(
     problem: Problem,
     config: GAConfig,
     seeds: Chromosome | None = None,
-    tour=None,
     start_tour=None,
 ) -> GAState:
     """A random initial population; `seeds` (leading axis k <= P) replace the first k.
 
     With config.repair the task configurations are solved analytically from random proximal
     joints, so D starts near 0 (the analytic-IK initialization). `start_tour` (M,) int32,
-    0-based: every individual starts on that tour (tours stay free to change), unless its first
-    entry is negative (then the tours are random: one compiled init serves both).
+    0-based: every individual starts on that tour (whether it stays is params.free_tour), unless
+    its first entry is negative (then the tours are random: one compiled init serves both).
     """
     check_config(config)
     key, key_pop = jax.random.split(key)
@@ -398,12 +402,7 @@ def init(
     population = jax.vmap(chrom_lib.random_chromosome, in_axes=(0, None, None, None))(
         keys, problem, config.num_intermediate, config.encoding
     )
-    if config.fixed_tour:
-        if tour is None:
-            raise ValueError("config.fixed_tour needs the tour (0-based ids)")
-        fixed = jnp.broadcast_to(jnp.asarray(tour, jnp.int32), population.tour.shape)
-        population = population._replace(tour=fixed)
-    elif start_tour is not None:
+    if start_tour is not None:
         start = jnp.broadcast_to(jnp.asarray(start_tour, jnp.int32), population.tour.shape)
         use = jnp.asarray(start_tour)[0] >= 0
         population = population._replace(tour=jnp.where(use, start, population.tour))
@@ -465,13 +464,11 @@ def _flip_elbows(key, task, rate, lo, hi):
 def _mutate(
     key, c: Chromosome, rate, sigma, gene_lo, gene_hi, limits, gaussian: bool, invert, flip: bool
 ):
+    """`invert`: traced bool, the tour may be inverted."""
     key_inv, key_cut, key_reset, key_gene, key_gauss, key_flip = jax.random.split(key, 6)
     lo, hi = operators.cut_points(key_cut, c.tour.shape[0])
-    tour = jnp.where(
-        jax.random.uniform(key_inv) < rate, operators.inversion(c.tour, lo, hi), c.tour
-    )
-    if not invert:
-        tour = c.tour
+    inverted = invert & (jax.random.uniform(key_inv) < rate)
+    tour = jnp.where(inverted, operators.inversion(c.tour, lo, hi), c.tour)
     if flip:
         c = c._replace(task=_flip_elbows(key_flip, c.task, rate, *limits))
     genes = chrom_lib.flat_angles(c)
@@ -520,16 +517,19 @@ def step(state: GAState, problem: Problem, params: GAParams, config: GAConfig):
         gene_hi,
         (problem.joint_lo, problem.joint_hi),
         config.mutation == "gaussian",
-        not config.fixed_tour,
+        params.free_tour > 0,
         config.elbow_flip,
     )
     if config.repair:
         children = chrom_lib.repair_population(problem, children, config.encoding)
-    if config.two_opt and not config.fixed_tour:
+    if config.two_opt:
         if config.encoding != "keyed":
             raise ValueError("two_opt needs the keyed encoding")
-        children = jax.vmap(two_opt.improve, in_axes=(None, 0, None))(
+        improved = jax.vmap(two_opt.improve, in_axes=(None, 0, None))(
             problem, children, config.two_opt
+        )
+        children = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(params.free_tour > 0, a, b), improved, children
         )
     energy, violation = _evaluate(problem, children, config)
     if config.elitism:
@@ -694,19 +694,15 @@ class MemoryNeeded(RuntimeError):
     """A population too large for this machine's memory; the message names what it needs."""
 
 
-def memory_needed(
-    problem: Problem, config: GAConfig, chunk: int, tour=None, start_tour=None
-) -> int:
+def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=None) -> int:
     """Bytes one compiled chunk of generations needs: its arguments, outputs and temporaries,
     by XLA's own account of the compiled program (nothing is allocated to find out, and the
     compiled chunk is the one `run` then calls, from the compilation cache)."""
-    state = jax.eval_shape(
-        lambda k: init(k, problem, config, None, tour, start_tour), jax.random.key(0)
-    )
+    state = jax.eval_shape(lambda k: init(k, problem, config, None, start_tour), jax.random.key(0))
     params = make_params()
     stats = []
     for lowered in (
-        init_jit.lower(jax.random.key(0), problem, config, None, tour, start_tour),
+        init_jit.lower(jax.random.key(0), problem, config, None, start_tour),
         run_chunk.lower(
             state, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
         ),
@@ -742,10 +738,10 @@ def available_memory() -> int | None:
     return None
 
 
-def check_memory(problem: Problem, config: GAConfig, chunk: int, tour=None, start_tour=None) -> int:
+def check_memory(problem: Problem, config: GAConfig, chunk: int, start_tour=None) -> int:
     """Raise MemoryNeeded, before any generation runs, when the compiled chunk needs more than
     90% of the available memory. Returns the bytes needed."""
-    need = memory_needed(problem, config, chunk, tour, start_tour)
+    need = memory_needed(problem, config, chunk, start_tour)
     have = available_memory()
     if have is not None and need > 0.9 * have:
         gib = 2.0**30
@@ -768,7 +764,6 @@ def run(
     chunk: int = 25,
     seeds: Chromosome | None = None,
     on_chunk: Callable[[GAState, Metrics], None] | None = None,
-    tour=None,
     state: GAState | None = None,
     start_tour=None,
 ):
@@ -781,7 +776,7 @@ def run(
     Returns (final GAState, Metrics as NumPy arrays over the generations actually run).
     """
     if state is None:
-        state = init_jit(key, problem, config, seeds, tour, start_tour)
+        state = init_jit(key, problem, config, seeds, start_tour)
     history = []
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
     while not bool(finished(state, max_gen, max_stall)):

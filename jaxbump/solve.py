@@ -215,20 +215,21 @@ def solve(
         ids = np.asarray(tour, int) - 1
         if sorted(ids.tolist()) != list(range(scene.num_tasks)):
             raise ValueError(f"tour must be a permutation of 1..{scene.num_tasks}, got {tour}")
-        config = config._replace(fixed_tour=True)
         tour = jnp.asarray(ids, jnp.int32)
     problem = make_problem(scene)
     params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
+    # a fixed tour is a traced parameter: the runs with and without one share one program
+    fixed_params = params._replace(free_tour=jnp.float32(0.0))
     fixed = None if tour is None else np.asarray(tour).tolist()
+    starts = start_tours(scene, s) if tour is None else (tour, tour)
     ck = None
     if resume is not None:
         template = jax.eval_shape(
-            lambda k: ga.init(k, problem, config, None, tour), jax.random.key(0)
+            lambda k: ga.init(k, problem, config, None, starts[0]), jax.random.key(0)
         )
         ck = checkpoint_lib.load(resume, problem=problem, settings=s, template=template, tour=fixed)
-    starts = start_tours(scene, s, fixed=tour is not None)
     # compiles the chunk `run` calls, and the first run's init (cached)
-    ga.check_memory(problem, config, chunk, tour, starts[0])
+    ga.check_memory(problem, config, chunk, starts[0])
     key = jax.random.key(s.seed) if ck is None else ck.key
     first_run = 0 if ck is None else ck.run
     candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
@@ -238,7 +239,7 @@ def solve(
     bar = _progress(scene, s) if progress else None
     seeds = None
     num_seeds = int(s.seeding_fraction * s.population)
-    run_config, run_tour = config, tour
+    run_params, run_tour = (params, None) if tour is None else (fixed_params, tour)
     for run in range(first_run, s.runs):
         resumed = ck is not None and run == ck.run
         key_run = None
@@ -247,7 +248,7 @@ def solve(
         state0 = ck.state if resumed else None
         if resumed and run > 0 and _cluster_seeding(s, tour):
             # the run after a cluster seed keeps the tour it was given (every individual's)
-            run_config, run_tour = config._replace(fixed_tour=True), ck.state.best.tour
+            run_params, run_tour = fixed_params, ck.state.best.tour
         bar_update = _bar_update(bar, scene, problem, config, run, s) if bar is not None else None
         mark = [0 if state0 is None else int(state0.generation), time.perf_counter() - start, 0]
 
@@ -295,23 +296,22 @@ def solve(
         state, _ = ga.run(
             key_run,
             problem,
-            params,
-            run_config,
+            run_params,
+            config,
             generations=s.generations,
             stall_generations=s.stall_generations,
             chunk=chunk,
             seeds=seeds,
             on_chunk=on_chunk,
-            tour=run_tour,
             state=state0,
-            start_tour=starts[min(run, 1)],
+            start_tour=starts[min(run, 1)] if run_tour is None else run_tour,
         )
         total_generations += int(state.generation)
         candidates.append(ga.top_individuals(state, 1))
         if _cluster_seeding(s, tour) and run + 1 < s.runs:
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
             seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
-            run_config = config._replace(fixed_tour=True)
+            run_params = fixed_params
         elif num_seeds > 0 and run + 1 < s.runs:
             seeds = ga.top_individuals(state, num_seeds)
     candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
@@ -332,13 +332,13 @@ def solve(
         state, _ = ga.run(
             key_retry,
             problem,
-            params,
+            params if tour is None else fixed_params,
             retry,
             generations=s.generations,
             stall_generations=s.stall_generations,
             chunk=chunk,
             seeds=ga.take(pool, best_first[:k]),
-            tour=tour,
+            start_tour=tour,
         )
         total_generations += int(state.generation)
         runs_done += 1
@@ -405,15 +405,15 @@ def _with_cluster_seed(key, problem, state, num):
 _pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)
 
 
-def start_tours(scene: Scene, s: Settings, *, fixed: bool = False):
+def start_tours(scene: Scene, s: Settings):
     """(first run's, later runs') `start_tour` arrays for ga.init: with euclidean_start the
     first run's population all starts on the shortest Euclidean tour (baseline.euclidean_tour),
     so the joint search begins where the decoupled one does and goes on from there; later runs
-    (and every run with a fixed tour or without the option) start on random tours (-1s)."""
+    (and every run without the option) start on random tours (-1s)."""
     from jaxbump.baseline import euclidean_tour
 
     none = jnp.full((scene.num_tasks,), -1, jnp.int32)
-    if not s.euclidean_start or fixed:
+    if not s.euclidean_start:
         return none, none
     return jnp.asarray(np.asarray(euclidean_tour(scene)) - 1, jnp.int32), none
 

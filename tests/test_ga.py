@@ -153,12 +153,37 @@ def test_a_sweep_over_rates_is_a_vmap(scene1):
         mutation_rate=jnp.array([r[1] for r in rates], jnp.float32),
         mutation_sigma=jnp.full(2, 0.3, jnp.float32),
         horizon=jnp.full(2, 50.0, jnp.float32),
+        free_tour=jnp.ones(2, jnp.float32),
     )
     swept = jax.jit(jax.vmap(lambda p: ga.step(state, problem, p, config)[0].energy))(stacked)
     for i, (cx, mu) in enumerate(rates):
         one = jit_step(state, problem, ga.make_params(cx, mu, 0.3, 50), config)[0].energy
         np.testing.assert_allclose(swept[i], one, rtol=1e-5)
     assert not np.allclose(swept[0], swept[1])  # the rates really differ in effect
+
+
+def test_a_fixed_tour_is_a_parameter_of_the_same_compiled_step(configs):
+    """params.free_tour = 0 keeps every individual's tour through crossover, inversion and
+    2-opt (with rates that would change them), and the same compiled step serves both."""
+    scene = load_scene(configs / "scene2.toml")
+    problem, config, _ = _setup(scene)
+    config = config._replace(population=42)  # a program no other test compiles
+    assert config.two_opt > 0
+    tour = jnp.asarray([2, 0, 3, 1], jnp.int32)
+    state = ga.init_jit(jax.random.key(4), problem, config, None, tour)
+    assert (np.asarray(state.population.tour) == np.asarray(tour)).all()
+    step = jax.jit(ga.step, static_argnames="config")
+    free, fixed = ga.make_params(1.0, 0.5, 0.3, 50), ga.make_params(1.0, 0.5, 0.3, 50, False)
+    moved, kept = state, state
+    before = step._cache_size()  # jit caches per function, across wrappers
+    for _ in range(4):
+        moved = step(moved, problem, free, config)[0]
+        kept = step(kept, problem, fixed, config)[0]
+    assert step._cache_size() == before + 1
+    assert (np.asarray(kept.population.tour) == np.asarray(tour)).all()
+    assert (np.asarray(moved.population.tour) != np.asarray(tour)).any(axis=1).any()
+    # the configurations still evolve on the fixed tour
+    assert not np.allclose(kept.population.task, state.population.task)
 
 
 def test_fixed_tour_searches_configurations_only(configs):

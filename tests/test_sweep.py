@@ -58,7 +58,7 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
         s = sweep_lib._settings(run, spec_obj)
         _, key_run = jax.random.split(jax.random.key(s.seed))
         start = start_tours(scene, s)[0]  # the first run starts on the Euclidean tour
-        one = ga.init_jit(key_run, problem, config_of(scene, s), None, None, start)
+        one = ga.init_jit(key_run, problem, config_of(scene, s), None, start)
         np.testing.assert_array_equal(states.population.tour[b], one.population.tour)
         np.testing.assert_allclose(states.population.task[b], one.population.task, atol=1e-5)
         np.testing.assert_allclose(states.energy[b], one.energy, rtol=1e-4)
