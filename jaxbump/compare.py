@@ -66,15 +66,17 @@ def compare(
     generations=None,
     preset=None,
     progress=False,
+    **overrides,
 ):
     """Run the variants over the seeds; write out/compare.csv and out/compare.png; return the
-    rows (dicts with COLUMNS) and, in each, "history" (the run's History, not written)."""
+    rows (dicts with COLUMNS) and, in each, "history" (the run's History, not written).
+    `overrides`: any other [ga] key, for every solve (e.g. runs=1 for a quick look)."""
     from jaxbump.solve import solve
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    common = dict(population=population, generations=generations, preset=preset)
+    common = dict(population=population, generations=generations, preset=preset, **overrides)
     for seed in seeds:
         ga_history, ga_final = None, None
         if "ga" in variants or "ga+refine" in variants:
