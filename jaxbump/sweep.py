@@ -236,7 +236,7 @@ def batches(spec: SweepSpec) -> list[list[RunSpec]]:
 
 
 def _init_batch(keys, problems, seeds, starts, *, config):
-    init = lambda k, p, s, t: ga.init(k, p, config, s, None, t)  # noqa: E731
+    init = lambda k, p, s, t: ga.init(k, p, config, s, t)  # noqa: E731
     return jax.vmap(init)(keys, problems, seeds, starts)
 
 
