@@ -46,6 +46,7 @@ def _solve(args) -> int:
         resume=args.resume,
         devices=args.devices,
         islands=args.islands,
+        runs=args.runs,
     )
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
@@ -392,6 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="random seed (default: the scene's [ga] seed)")
     p.add_argument("--population", type=int, help="population size")
     p.add_argument("--generations", type=int, help="generations per run")
+    p.add_argument(
+        "--runs", type=int, help="successive runs, each seeded by the one before (default 2)"
+    )
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--variant", choices=VARIANTS, help="ga (default), ga+refine or memetic")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -22,7 +22,7 @@ from jaxbump import cluster, ga, objective
 from jaxbump.checker import Verification, verify
 from jaxbump.problem import Plan, make_problem
 from jaxbump.result import Result
-from jaxbump.scene import Scene
+from jaxbump.scene import Scene, check_ga_table
 
 
 class ObjectiveError(RuntimeError):
@@ -99,9 +99,12 @@ class Settings(NamedTuple):
 
 
 def settings(scene: Scene, **overrides) -> Settings:
-    """The scene's [ga] table with its preset filled in and `overrides` (not None) applied."""
+    """The scene's [ga] table with its preset filled in and `overrides` (not None) applied,
+    each checked by the scene schema (SceneError, one line, on a bad value or unknown key)."""
     given = {k: v for k, v in scene.ga.items() if v is not None}
-    given.update({k: v for k, v in overrides.items() if v is not None})
+    given.update(
+        check_ga_table({k: v for k, v in overrides.items() if v is not None}, "option", "")
+    )
     values = dict(ga.PRESETS[given.get("preset", "default")])
     values.update(given)
     values.setdefault("preset", "default")

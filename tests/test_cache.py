@@ -9,7 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 from conftest import ROOT
 
-# A short solve of scene 1: the GA chunk, init, decoding and the checker all compile. Prints
+# A short solve of scene 1 (one run): the GA chunk, init, decoding and the checker compile. Prints
 # the result and how many compilations missed and hit the persistent cache.
 _SCRIPT = """
 import json, sys
@@ -23,7 +23,8 @@ def listen(event, **kwargs):
 monitoring.register_event_listener(listen)
 import jaxbump
 if sys.argv[2] == "solve":
-    sol = jaxbump.solve(jaxbump.load_scene(sys.argv[1]), seed=0, population=16, generations=4)
+    scene = jaxbump.load_scene(sys.argv[1])
+    sol = jaxbump.solve(scene, seed=0, population=16, generations=4, runs=1)
     found = {"cycle_time": sol.result.cycle_time, "tour": list(sol.result.tour)}
 else:  # one small program
     import jax, jax.numpy as jnp

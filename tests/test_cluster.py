@@ -51,10 +51,13 @@ def test_leg_costs_add_up_to_the_search_terms(configs):
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     config = ga.GAConfig(population=2, num_intermediate=scene.intermediate, motion_samples=4)
-    chrom = repair(problem, random_chromosome(jax.random.key(1), problem, 2, "keyed"), "keyed")
+    # compiled, not op by op (eager repair and leg costs took most of a minute)
+    make = jax.jit(lambda k: repair(problem, random_chromosome(k, problem, 2, "keyed"), "keyed"))
+    chrom = make(jax.random.key(1))
     tour = chrom.tour
     task, offsets = chrom.task[tour], chrom.inter[tour]
-    legs = [cluster.leg_cost(problem, task[i], task[(i + 1) % 4], offsets[i], 4) for i in range(4)]
+    leg = jax.jit(cluster.leg_cost, static_argnums=4)
+    legs = [leg(problem, task[i], task[(i + 1) % 4], offsets[i], 4) for i in range(4)]
     time = sum(float(t) for t, _ in legs)
     nodes = float(jnp.sum(objective.config_flatness(problem, task)))
     violation = nodes + sum(float(v) for _, v in legs)

@@ -113,7 +113,7 @@ from jaxbump.problem import make_problem
 from jaxbump.solve import config_of, settings
 
 scene_path, out = sys.argv[1], sys.argv[2]
-small = ["--population", "64", "--generations", "20", "--quiet"]
+small = ["--population", "64", "--generations", "20", "--runs", "1", "--quiet"]
 codes = [
     main(["solve", scene_path, "--out", out + "/global", "--devices", "2", *small]),
     main(["solve", scene_path, "--out", out + "/islands", "--devices", "2", "--islands", "4",
@@ -159,7 +159,7 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
         assert sorted(result.tour) == [1, 2, 3]
     # one device, same seed and settings: the same run (threefry draws do not depend on the
     # sharding, and every individual is evaluated by the same code)
-    one = solve(scene, population=64, generations=20).result
+    one = solve(scene, population=64, generations=20, runs=1).result
     sharded = load_result(tmp_path / "global" / "result.json")
     assert sharded.tour == one.tour
     assert sharded.cycle_time == pytest.approx(one.cycle_time, rel=1e-6)
