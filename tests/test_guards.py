@@ -36,3 +36,26 @@ def test_the_cli_exits_1_with_one_line_and_writes_nothing(configs, tmp_path, mon
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Flat (eq. 5) = inf" in err[0] and "no result written" in err[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        (dict(runs=0), "option: runs: must be >= 1, got 0"),
+        (dict(populaton=50), "option: populaton: unknown key (did you mean 'population'?)"),
+        (dict(mutation_rate=1.5), "option: mutation_rate: must be <= 1.0, got 1.5"),
+    ],
+)
+def test_bad_options_are_refused_before_anything_compiles(configs, kw, message):
+    from jaxbump.scene import SceneError
+
+    with pytest.raises(SceneError) as info:
+        solve(load_scene(configs / "scene1.toml"), **kw)
+    assert str(info.value) == message
+
+
+def test_the_cli_refuses_bad_runs_with_exit_2(configs, tmp_path, capsys):
+    code = main(["solve", str(configs / "scene1.toml"), "--out", str(tmp_path), "--runs", "0"])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == "jaxbump: option: runs: must be >= 1, got 0"
+    assert not (tmp_path / "result.json").exists()
