@@ -303,6 +303,10 @@ class Scene:
         return "\n".join(lines)
 
 
+# The keys a [ga] table may hold.
+GA_KEYS = frozenset(_SCHEMA["ga"])
+
+
 def check_ga_table(table: dict, source: str, label: str = "ga.") -> dict:
     """Validate the keys given in a [ga]-like table (a sweep's overrides) by the scene schema;
     returns them normalized, without defaults. Raises SceneError."""

@@ -22,7 +22,7 @@ from jaxbump import cluster, ga, objective
 from jaxbump.checker import Verification, verify
 from jaxbump.problem import Plan, make_problem
 from jaxbump.result import Result
-from jaxbump.scene import Scene, check_ga_table
+from jaxbump.scene import GA_KEYS, Scene, check_ga_table
 
 
 class ObjectiveError(RuntimeError):
@@ -53,7 +53,8 @@ def check_objective(scene: Scene, problem, plan: Plan, config: ga.GAConfig, wher
     )
 
 
-# Distinct candidates checked exactly, best E first, until one is collision-free.
+# The last run's best individuals that join the candidates (`choose` checks them exactly,
+# best E first, with every run's best, until one is collision-free).
 NUM_CANDIDATES = 32
 # When the chosen plan collides (exact check), one more run with this many times the motion
 # samples (at least 8 before, at most MAX_MOTION_SAMPLES after), seeded from the best candidates
@@ -102,9 +103,11 @@ def settings(scene: Scene, **overrides) -> Settings:
     """The scene's [ga] table with its preset filled in and `overrides` (not None) applied,
     each checked by the scene schema (SceneError, one line, on a bad value or unknown key)."""
     given = {k: v for k, v in scene.ga.items() if v is not None}
-    given.update(
-        check_ga_table({k: v for k, v in overrides.items() if v is not None}, "option", "")
-    )
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    # the preset-only fields (selection, mutation, ...: not [ga] keys) pass as given
+    internal = {k: v for k, v in overrides.items() if k in Settings._fields and k not in GA_KEYS}
+    table = {k: v for k, v in overrides.items() if k not in internal}
+    given.update(check_ga_table(table, "option", ""), **internal)
     values = dict(ga.PRESETS[given.get("preset", "default")])
     values.update(given)
     values.setdefault("preset", "default")
@@ -424,15 +427,17 @@ def start_tours(scene: Scene, s: Settings):
 def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):
     """The plan a solve returns from its candidates `pool` (leading axis k): the distinct ones
     in the search's order (E, or constraint domination with "deb"), checked exactly until one
-    is collision-free (at most NUM_CANDIDATES); if none is, the first. Returns (plan,
-    Verification, index into pool)."""
+    is collision-free; if none is, the first. The pool is small (each run's best and the last
+    run's best NUM_CANDIDATES), and every distinct member is checked before a colliding plan is
+    returned: an earlier run's collision-free best can rank behind colliding ones. Returns
+    (plan, Verification, index into pool)."""
     energies, violations = (np.asarray(x) for x in _pool_terms(problem, pool, config))
     keys = np.asarray(ga.order_key(jnp.asarray(energies), jnp.asarray(violations), config))
     order = np.argsort(keys, kind="stable")
     order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     chosen = None
-    for i in order[:NUM_CANDIDATES]:
+    for i in order:
         plan = chrom_lib.decode(problem, ga.take(pool, i), config.encoding)
         check = verify(scene, plan)
         if chosen is None or (check.collision_free and not chosen[1].collision_free):
