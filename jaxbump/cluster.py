@@ -225,6 +225,11 @@ def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int
 # Offsets of the sampled detours (radians, N(0, DETOUR_SIGMA^2) per joint and intermediate);
 # detour 0 is the direct move.
 DETOUR_SIGMA = 0.15
+# seed_plan tries the detours on the C^2 / DETOUR_PRUNE colliding legs of a layer whose direct
+# move is fastest (`detour_edges` keep). Measured (session 7, 128 coherent candidates, 3 keys):
+# the same DP cost as trying every leg on Scene II and III, 4x and 5x faster (9.5 -> 2.4 s,
+# 16.6 -> 3.3 s); C^2 / 16 lost 1% on one Scene II key.
+DETOUR_PRUNE = 8
 # Damped-least-squares steps (and damping) of `project_onto`.
 PROJECT_STEPS = 30
 PROJECT_DAMPING = 1e-3
@@ -260,23 +265,61 @@ def coherent_candidates(key, problem: Problem, targets, num: int):
     return jax.lax.map(lambda t: each(q, t), targets)
 
 
-def detour_edges(problem: Problem, configs, detours, motion_samples: int, price):
+def detour_edges(problem: Problem, configs, detours, motion_samples: int, price, keep=None):
     """(cost (M, C, C), which (M, C, C) int32): every leg from candidate a at position i to b
     at i + 1 costed (`leg_cost`, time + price x violation) through each of the detours
-    (D, r, n) offsets, the cheapest kept (`which` says which detour)."""
+    (D, r, n) offsets, the cheapest kept (`which` says which detour; detour 0 is the direct
+    move, offsets 0).
+
+    `keep` (static int, or None for every pair): only the `keep` colliding pairs of a layer
+    whose direct move is fastest try the other detours. No detour can beat a collision-free
+    direct move (a detour's time is at least the direct move's: eq. 6's sum of per-move maxima
+    is at least the max of the sums, and violation is >= 0), so the pruning only loses detours
+    of colliding legs that are slow even before they go round anything."""
     nxt = jnp.roll(configs, -1, axis=0)
+    c = configs.shape[1]
 
-    def leg(a, b):
-        t, v = jax.vmap(lambda off: leg_cost(problem, a, b, off, motion_samples))(detours)
-        cost = t + price * v
-        best = jnp.argmin(cost)
-        return cost[best], best.astype(jnp.int32)
+    def cost_of(a, b, off):
+        t, v = leg_cost(problem, a, b, off, motion_samples)
+        return t + price * v, v
 
-    def layer(x):
+    if keep is None or keep >= c * c:
+
+        def leg(a, b):
+            cost, _ = jax.vmap(lambda off: cost_of(a, b, off))(detours)
+            best = jnp.argmin(cost)
+            return cost[best], best.astype(jnp.int32)
+
+        def layer(x):
+            a_set, b_set = x
+            return jax.lax.map(lambda a: jax.vmap(lambda b: leg(a, b))(b_set), a_set)
+
+        return jax.lax.map(layer, (configs, nxt))
+
+    def pruned_layer(x):
         a_set, b_set = x
-        return jax.lax.map(lambda a: jax.vmap(lambda b: leg(a, b))(b_set), a_set)
+        direct, violation = jax.lax.map(
+            lambda a: jax.vmap(lambda b: cost_of(a, b, detours[0]))(b_set), a_set
+        )  # (C, C) each
+        time = direct - price * violation
+        score = jnp.where(violation > 0, -time, -jnp.inf).reshape(-1)
+        _, idx = jax.lax.top_k(score, keep)  # the fastest colliding direct moves
+        ia, ib = idx // c, idx % c
 
-    return jax.lax.map(layer, (configs, nxt))
+        def tried(i, j):
+            cost, _ = jax.vmap(lambda off: cost_of(a_set[i], b_set[j], off))(detours[1:])
+            best = jnp.argmin(cost)
+            return cost[best], best.astype(jnp.int32) + 1
+
+        cost_d, which_d = jax.lax.map(lambda ij: tried(*ij), (ia, ib), batch_size=64)
+        better = cost_d < direct.reshape(-1)[idx]
+        flat_cost = (
+            direct.reshape(-1).at[idx].set(jnp.where(better, cost_d, direct.reshape(-1)[idx]))
+        )
+        flat_which = jnp.zeros(c * c, jnp.int32).at[idx].set(jnp.where(better, which_d, 0))
+        return flat_cost.reshape(c, c), flat_which.reshape(c, c)
+
+    return jax.lax.map(pruned_layer, (configs, nxt))
 
 
 def seed_plan(
@@ -284,7 +327,8 @@ def seed_plan(
 ):
     """A keyed chromosome for `chrom`'s tour from `num` - 1 coherent candidates per task plus
     the chromosome's own configurations (slot 0), the cheapest cycle by `cycle_dp` over legs
-    with `detours` sampled detours (`detour_edges`, the direct move among them). Returns
+    with `detours` sampled detours (`detour_edges`, the direct move among them, tried on the
+    fastest 1 / DETOUR_PRUNE of each layer's colliding legs). Returns
     (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
     key_q, key_d = jax.random.split(key)
     m, n = chrom.task.shape
@@ -295,7 +339,8 @@ def seed_plan(
     offsets_d = DETOUR_SIGMA * jax.random.normal(key_d, (detours, r, n), configs.dtype)
     offsets_d = offsets_d.at[0].set(0.0)
     price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
-    edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price)
+    keep = max(1, num * num // DETOUR_PRUNE)
+    edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price, keep)
     choice, cost = cycle_dp(price * node, edge)
     task = configs[jnp.arange(m), choice]
     offsets = offsets_d[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]

@@ -172,3 +172,32 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         _, v = ga.search_terms(problem, seeded, config)
         want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
         assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
+
+
+def test_pruned_detours_only_lose_on_slow_colliding_legs(configs):
+    """detour_edges with `keep`: a leg whose direct move is collision-free costs the same as
+    with every detour tried (no detour beats it); the kept colliding legs cost the same too;
+    the others are never cheaper; and with keep >= every colliding leg all of it is equal."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    r, n = scene.intermediate, problem.num_joints
+    k1, k2 = jax.random.split(jax.random.key(2))
+    configs_, _ = cluster.coherent_candidates(k1, problem, problem.tasks, 12)
+    offsets = cluster.DETOUR_SIGMA * jax.random.normal(k2, (8, r, n))
+    offsets = offsets.at[0].set(0.0)
+    price = jnp.float32(cluster.VIOLATION_PRICE)
+    edges = jax.jit(cluster.detour_edges, static_argnums=(3, 5))
+    full, _ = edges(problem, configs_, offsets, 4, price, None)
+    direct, _ = edges(problem, configs_, offsets[:1], 4, price, None)
+    direct_time, _ = edges(problem, configs_, offsets[:1], 4, jnp.float32(0.0), None)
+    colliding = np.asarray(direct) > np.asarray(direct_time)  # violation > 0
+    assert colliding.any() and (~colliding).any()
+    pruned, which = edges(problem, configs_, offsets, 4, price, 20)
+    full, pruned, direct = np.asarray(full), np.asarray(pruned), np.asarray(direct)
+    np.testing.assert_allclose(pruned[~colliding], full[~colliding], rtol=1e-6)
+    assert (pruned >= full * (1 - 1e-6)).all() and (pruned <= direct * (1 + 1e-6)).all()
+    tried = pruned < direct * (1 - 1e-6)  # legs a detour made cheaper
+    np.testing.assert_allclose(pruned[tried], full[tried], rtol=1e-6)
+    assert (np.asarray(which)[tried] > 0).all() and tried.sum(axis=(1, 2)).max() <= 20
+    everything, _ = edges(problem, configs_, offsets, 4, price, 144)
+    np.testing.assert_allclose(np.asarray(everything), full, rtol=1e-6)
