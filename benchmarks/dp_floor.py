@@ -32,7 +32,7 @@ from cli_args import parse_seeds  # benchmarks/, the script's folder
 
 from jaxbump import chromosome, cluster, objective
 from jaxbump.checker import verify
-from jaxbump.problem import Plan, make_problem
+from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
 
 SIGMAS = (0.15, 0.5, 1.0, 2.0)
@@ -40,7 +40,7 @@ MOTION_SAMPLES = 16
 
 
 def probe(key, problem, ids, num: int, detours: int, r: int, price):
-    """(task (M, n), inter (M, r, n), DP cost) for the tour `ids` (M,) 0-based."""
+    """(Plan, DP cost) for the tour `ids` (M,) 0-based."""
     k_ind, k_coh, k_off = jax.random.split(key, 3)
     targets = problem.tasks[ids]
     ind, miss_i = cluster.ik_samples(k_ind, problem, targets, num // 2)
@@ -58,10 +58,11 @@ def probe(key, problem, ids, num: int, detours: int, r: int, price):
     m = ids.shape[0]
     task = configs[jnp.arange(m), choice]
     off = offsets[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
-    delta = objective.move_deltas(task, problem.continuous)
-    frac = (jnp.arange(1, r + 1, dtype=task.dtype) / (r + 1))[None, :, None]
-    inter = chromosome.in_limits(problem, task[:, None, :] + frac * delta[:, None, :] + off)
-    return task, inter, cost
+    # a keyed chromosome (genes by task id) decodes to the plan the DP costed
+    chrom = chromosome.Chromosome(
+        ids, jnp.zeros_like(task).at[ids].set(task), jnp.zeros_like(off).at[ids].set(off)
+    )
+    return chromosome.decode(problem, chrom, "keyed"), cost
 
 
 def main(argv=None) -> None:
@@ -82,7 +83,7 @@ def main(argv=None) -> None:
         price = jnp.asarray(cluster.VIOLATION_PRICE * scale, jnp.float32)
         for seed in parse_seeds(a.seeds):
             t0 = time.perf_counter()
-            task, inter, _ = run(
+            plan, _ = run(
                 jax.random.key(seed),
                 problem,
                 ids,
@@ -91,7 +92,6 @@ def main(argv=None) -> None:
                 scene.intermediate,
                 price,
             )
-            plan = Plan(ids, task, inter)
             v = verify(scene, plan)
             tc = float(objective.cycle_time(problem, plan))
             print(

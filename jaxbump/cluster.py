@@ -312,12 +312,11 @@ def detour_edges(problem: Problem, configs, detours, motion_samples: int, price,
             return cost[best], best.astype(jnp.int32) + 1
 
         cost_d, which_d = jax.lax.map(lambda ij: tried(*ij), (ia, ib), batch_size=64)
-        better = cost_d < direct.reshape(-1)[idx]
-        flat_cost = (
-            direct.reshape(-1).at[idx].set(jnp.where(better, cost_d, direct.reshape(-1)[idx]))
-        )
-        flat_which = jnp.zeros(c * c, jnp.int32).at[idx].set(jnp.where(better, which_d, 0))
-        return flat_cost.reshape(c, c), flat_which.reshape(c, c)
+        flat = direct.reshape(-1)
+        better = cost_d < flat[idx]
+        cost = flat.at[idx].set(jnp.where(better, cost_d, flat[idx]))
+        which = jnp.zeros(c * c, jnp.int32).at[idx].set(jnp.where(better, which_d, 0))
+        return cost.reshape(c, c), which.reshape(c, c)
 
     return jax.lax.map(pruned_layer, (configs, nxt))
 

@@ -226,6 +226,7 @@ def solve(
     params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
     # a fixed tour is a traced parameter: the runs with and without one share one program
     fixed_params = params._replace(free_tour=jnp.float32(0.0))
+    base_params = params if tour is None else fixed_params  # the first run's, and the retry's
     fixed = None if tour is None else np.asarray(tour).tolist()
     starts = start_tours(scene, s) if tour is None else (tour, tour)
     ck = None
@@ -245,7 +246,7 @@ def solve(
     bar = _progress(scene, s) if progress else None
     seeds = None
     num_seeds = int(s.seeding_fraction * s.population)
-    run_params, run_tour = (params, None) if tour is None else (fixed_params, tour)
+    run_params, run_tour = base_params, tour
     for run in range(first_run, s.runs):
         resumed = ck is not None and run == ck.run
         key_run = None
@@ -338,7 +339,7 @@ def solve(
         state, _ = ga.run(
             key_retry,
             problem,
-            params if tour is None else fixed_params,
+            base_params,
             retry,
             generations=s.generations,
             stall_generations=s.stall_generations,
