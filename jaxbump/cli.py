@@ -276,7 +276,13 @@ def _sweep(args) -> int:
     from jaxbump.sweep import load_spec, summary, sweep
 
     spec = load_spec(args.spec)
-    rows = sweep(spec, args.out, progress=not args.quiet)
+    failures = []
+    if args.cluster:
+        from jaxbump.dask_sweep import FAILED_FILE, cluster_sweep
+
+        rows, failures = cluster_sweep(spec, args.out, args.cluster, progress=not args.quiet)
+    else:
+        rows = sweep(spec, args.out, progress=not args.quiet)
     head = ("scene", "pc", "pm", "sigma", "feasible", "median tc", "best tc")
     print("{:<16} {:>6} {:>6} {:>6} {:>9} {:>10} {:>9}".format(*head))
     for g in summary(rows):
@@ -288,6 +294,16 @@ def _sweep(args) -> int:
     batches = len({r["batch"] for r in rows})
     print(f"{len(rows)} runs in {batches} compiled batch(es)")
     print(f"wrote sweep.csv, sweep.png and runs/ in {args.out}")
+    for f in failures:
+        runs = f"runs {f.runs[0]}-{f.runs[-1]}" if len(f.runs) > 1 else f"run {f.runs[0]}"
+        print(f"jaxbump: batch {f.batch} ({runs}) failed twice: {f.error}", file=sys.stderr)
+    if failures:
+        print(
+            f"jaxbump: {len(failures)} batch(es) failed, their rows are missing "
+            f"(listed in {Path(args.out) / FAILED_FILE})",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -431,6 +447,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", help="sweep spec (TOML: scenes, seeds, rates, [ga]; see README)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the batches on Dask: local:K (K local worker processes) or a scheduler "
+        "address tcp://HOST:PORT (extra `cluster`)",
+    )
     p.set_defaults(func=_sweep)
 
     p = sub.add_parser("plot", help="write the pictures of a result (surface, arm, tour, GIF)")

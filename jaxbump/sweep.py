@@ -361,17 +361,72 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     return [(dataclasses.replace(res, wall_time_s=round(wall, 3)), s) for res, s in results], wall
 
 
+def run_rows(number: int, runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk=None):
+    """Solve batch `number` (runs of one compiled program) and return, for each run in order,
+    its sweep.csv row and its result file's JSON text. What a worker of a cluster sweep runs
+    (jaxbump/dask_sweep.py): the rows depend on nothing but the spec and the batch."""
+    results, _ = run_batch(runs, spec, chunk=chunk, on_chunk=on_chunk)
+    out = []
+    for r, (res, s) in zip(runs, results, strict=True):
+        row = {
+            "run": r.index,
+            "scene": r.scene.name,
+            "seed": r.seed,
+            "crossover_rate": s.crossover_rate,
+            "mutation_rate": s.mutation_rate,
+            "mutation_sigma": s.mutation_sigma,
+            "tour": "-".join(map(str, res.tour)),
+            "cycle_time": res.cycle_time,
+            "objective": res.objective,
+            "feasible": res.collision_free,
+            "max_position_error": res.max_position_error,
+            "generations": res.generations,
+            "wall_time_s": res.wall_time_s,
+            "batch": number,
+            "batch_runs": len(runs),
+            "result": f"runs/{r.index:04d}.json",
+        }
+        out.append((row, res.to_json() + "\n"))
+    return out
+
+
+def write_runs(out, rows_and_texts) -> list[dict]:
+    """Write each run's result file under out/ (the row's `result` path); return the rows."""
+    out = Path(out)
+    for row, text in rows_and_texts:
+        write_atomic(out / row["result"], text)
+    return [row for row, _ in rows_and_texts]
+
+
+def write_summary(out, rows: list[dict]) -> list[dict]:
+    """out/sweep.csv (rows in run order) and out/sweep.png. Returns the sorted rows."""
+    out = Path(out)
+    rows = sorted(rows, key=lambda row: row["run"])
+    write_atomic(out / "sweep.csv", to_csv(rows))
+    import matplotlib.pyplot as plt
+
+    fig = plot_sweep(rows)
+    fig.savefig(out / "sweep.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return rows
+
+
+def total_generations(spec: SweepSpec, groups) -> int:
+    """Generations of every batch's GA runs, for a progress bar."""
+    return sum(_settings(b[0], spec).generations * _settings(b[0], spec).runs for b in groups)
+
+
 def sweep(spec: SweepSpec, out, *, progress: bool = False, chunk: int = 25) -> list[dict]:
     """Run every batch; write out/sweep.csv, out/runs/NNNN.json (each run's result, for
     `jaxbump verify`) and out/sweep.png. Returns the rows of sweep.csv."""
-    out = Path(out)
     groups = batches(spec)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        total = sum(_settings(b[0], spec).generations * _settings(b[0], spec).runs for b in groups)
-        bar = tqdm(total=total, desc="sweep", unit="gen", dynamic_ncols=True)
+        bar = tqdm(
+            total=total_generations(spec, groups), desc="sweep", unit="gen", dynamic_ncols=True
+        )
     rows, done = [], 0
     for number, runs in enumerate(groups):
         s0 = _settings(runs[0], spec)
@@ -381,42 +436,13 @@ def sweep(spec: SweepSpec, out, *, progress: bool = False, chunk: int = 25) -> l
             bar.set_postfix(batch=f"{number + 1}/{len(groups)}", runs=len(runs))
             bar.refresh()
 
-        results, _ = run_batch(runs, spec, chunk=chunk, on_chunk=on_chunk if bar else None)
+        hook = on_chunk if bar else None
+        rows += write_runs(out, run_rows(number, runs, spec, chunk=chunk, on_chunk=hook))
         done += s0.generations * s0.runs
-        for r, (res, s) in zip(runs, results, strict=True):
-            name = f"runs/{r.index:04d}.json"
-            res.write(out / name)
-            rows.append(
-                {
-                    "run": r.index,
-                    "scene": r.scene.name,
-                    "seed": r.seed,
-                    "crossover_rate": s.crossover_rate,
-                    "mutation_rate": s.mutation_rate,
-                    "mutation_sigma": s.mutation_sigma,
-                    "tour": "-".join(map(str, res.tour)),
-                    "cycle_time": res.cycle_time,
-                    "objective": res.objective,
-                    "feasible": res.collision_free,
-                    "max_position_error": res.max_position_error,
-                    "generations": res.generations,
-                    "wall_time_s": res.wall_time_s,
-                    "batch": number,
-                    "batch_runs": len(runs),
-                    "result": name,
-                }
-            )
     if bar is not None:
         bar.n = bar.total
         bar.close()
-    rows.sort(key=lambda row: row["run"])
-    write_atomic(out / "sweep.csv", to_csv(rows))
-    import matplotlib.pyplot as plt
-
-    fig = plot_sweep(rows)
-    fig.savefig(out / "sweep.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return rows
+    return write_summary(out, rows)
 
 
 def to_csv(rows: list[dict]) -> str:
