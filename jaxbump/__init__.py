@@ -4,6 +4,9 @@ Implements Xidias, Zacharia & Aspragathos (Robotica 28, 2010): obstacles as bump
 surface, the arm as a polyline on it, and a GA over tour and configurations, all in JAX.
 """
 
+from importlib.metadata import PackageNotFoundError as _NotFound
+from importlib.metadata import version as _version
+
 from jaxbump import cache as _cache
 from jaxbump.checker import Verification, verify
 from jaxbump.chromosome import Chromosome
@@ -19,7 +22,13 @@ from jaxbump.surface import surface_height
 
 _cache.enable_default()
 
+try:
+    __version__ = _version("jaxbump")
+except _NotFound:  # run from a source tree that was never installed
+    __version__ = "0+unknown"
+
 __all__ = [
+    "__version__",
     "Chromosome",
     "GAConfig",
     "GAParams",

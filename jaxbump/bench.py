@@ -3,18 +3,18 @@
 Compiles once (timed), then times the search objective alone on a population and whole GA
 generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk`), medians over
 repeats, and the two peers on the same chromosomes in the same process: the NumPy peer
-(benchmarks/numpy_peer.py) and, when numba is installed (extra `bench`), the native peer
-(benchmarks/native_peer.py, a hand-written prange loop). A benchmark, not a test: the figures
+(jaxbump/numpy_peer.py) and, when numba is installed (extra `bench`), the native peer
+(jaxbump/native_peer.py, a hand-written prange loop); the JSON says why a peer was not run
+(`numpy_peer`, `native_peer`). A benchmark, not a test: the figures
 depend on the machine and its load.
 """
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import resource
 import statistics
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -25,23 +25,18 @@ from jaxbump.problem import make_problem
 from jaxbump.scene import Scene
 from jaxbump.solve import config_of, settings
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-PEER_PATH = BENCHMARKS / "numpy_peer.py"
-NATIVE_PEER_PATH = BENCHMARKS / "native_peer.py"
+NATIVE_MISSING = "not run: numba is not installed (pip install 'jaxbump[bench]')"
 
 
-def load_peer(path=PEER_PATH):
-    """A peer module (default the NumPy peer), or None when the package is installed without
-    benchmarks/ or, for the native peer, without numba."""
-    if not Path(path).is_file():
-        return None
-    spec = importlib.util.spec_from_file_location(f"jaxbump_{Path(path).stem}", path)
-    module = importlib.util.module_from_spec(spec)
+def load_peer(name: str = "numpy_peer"):
+    """A peer module of the package (`numpy_peer` or `native_peer`), or None when its
+    dependency (numba, for the native peer) is not installed."""
     try:
-        spec.loader.exec_module(module)
-    except ImportError:  # numba not installed
-        return None
-    return module
+        return importlib.import_module(f"jaxbump.{name}")
+    except ImportError as err:
+        if getattr(err, "name", None) == "numba":
+            return None
+        raise
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -149,6 +144,8 @@ def bench(
         "platform": jax.devices()[0].platform,
     }
     chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
+    out["numpy_peer"] = "run" if numpy_peer else "off (--no-numpy)"
+    out["native_peer"] = "run" if native_peer else "off (--no-native)"
     peer_module = load_peer() if numpy_peer else None
     if peer_module is not None:
         peer = peer_module.Peer(scene)
@@ -160,7 +157,9 @@ def bench(
         )
         out["numpy_evaluations_per_s"] = population / peer_s
         out["speedup_vs_numpy"] = out["evaluations_per_s"] / out["numpy_evaluations_per_s"]
-    native_module = load_peer(NATIVE_PEER_PATH) if native_peer else None
+    native_module = load_peer("native_peer") if native_peer else None
+    if native_peer and native_module is None:
+        out["native_peer"] = NATIVE_MISSING
     if native_module is not None:
         native = native_module.NativePeer(scene)
         kwargs = dict(violation_price=s.violation_price)

@@ -276,6 +276,8 @@ def _sweep(args) -> int:
     from jaxbump.sweep import load_spec, summary, sweep
 
     spec = load_spec(args.spec)
+    if args.batch is not None:
+        spec = spec._replace(batch=args.batch)
     failures = []
     if args.cluster:
         from jaxbump.dask_sweep import FAILED_FILE, cluster_sweep
@@ -344,14 +346,14 @@ def _bench(args) -> int:
             f"(jax {f['speedup_vs_numpy']:.1f}x)"
         )
     else:
-        print("  numpy peer       not run (--no-numpy, or benchmarks/ is not beside the package)")
+        print(f"  numpy peer       {f['numpy_peer']}")
     if f["native_evaluations_per_s"] is not None:
         print(
             f"  native peer      {f['native_evaluations_per_s']:,.0f} evaluations/s "
             f"(numba, {f['native_threads']} threads; jax {f['speedup_vs_native']:.2f}x)"
         )
     else:
-        print("  native peer      not run (--no-native, no numba: pip install jaxbump[bench])")
+        print(f"  native peer      {f['native_peer']}")
     print(f"  compilation cache {f['compilation_cache'] or 'off'}")
     print(f"  peak RSS         {f['peak_rss_mb']:.0f} MiB; medians of {f['repeats']} repeats")
     if args.json:
@@ -397,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="jaxbump",
         description="Time-optimal task scheduling of planar arms on a B-spline bump surface.",
     )
+    from jaxbump import __version__
+
+    parser.add_argument("--version", action="version", version=f"jaxbump {__version__}")
     parser.add_argument(
         "--no-cache",
         action="store_true",
@@ -452,6 +457,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="run the batches on Dask: local:K (K local worker processes) or a scheduler "
         "address tcp://HOST:PORT (extra `cluster`)",
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        metavar="N",
+        help="at most N runs per compiled program, overriding the spec's batch (0: no limit); "
+        "smaller batches spread over more workers",
     )
     p.set_defaults(func=_sweep)
 
@@ -514,7 +526,7 @@ def main(argv=None) -> int:
     if args.no_cache:
         cache.disable()
     minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
-    minimum.update({"checkpoint_every": 1, "devices": 1, "islands": 1})
+    minimum.update({"checkpoint_every": 1, "devices": 1, "islands": 1, "batch": 0})
     minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2})
     for name, least in minimum.items():
         value = getattr(args, name, None)

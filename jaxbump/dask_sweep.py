@@ -106,7 +106,8 @@ def cluster_sweep(
     _, distributed = _dask()
     out = Path(out)
     groups = sweep_lib.batches(spec)
-    client, owned = connect(cluster) if isinstance(cluster, str) else (cluster, None)
+    own_client = isinstance(cluster, str)  # else the caller's Client, left open
+    client, owned = connect(cluster) if own_client else (cluster, None)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -134,8 +135,9 @@ def cluster_sweep(
     finally:
         if bar is not None:
             bar.close()
-        if owned is not None:
+        if own_client:
             client.close()
+        if owned is not None:
             owned.close()
     failures.sort()
     if rows:

@@ -117,6 +117,7 @@ def test_bench_json(configs, capsys):
         assert field in figures, field
         assert figures[field] > 0, field
     assert figures["native_threads"] >= 1 and "compilation_cache" in figures
+    assert figures["numpy_peer"] == "run" and figures["native_peer"] == "run"
     assert figures["population"] == 64
     assert (
         abs(figures["individuals_per_s"] - 64 * figures["generations_per_s"])

@@ -107,7 +107,8 @@ def test_a_batch_that_fails_twice_is_reported_and_the_other_rows_are_kept(
     configs, tmp_path, monkeypatch, capsys
 ):
     """In-process workers (threads), so the batch function can be replaced: batch 1 raises on
-    every try; it is run twice (RETRIES), reported, and batches 0 and 2 still write their rows."""
+    every try; it is run twice (RETRIES), reported, and batches 0 and 2 still write their rows.
+    The cluster is named by its scheduler's address, as a remote one is."""
     calls = []
 
     def counting(number, runs, spec, **kw):
@@ -121,13 +122,18 @@ def test_a_batch_that_fails_twice_is_reported_and_the_other_rows_are_kept(
     spec = sweep_lib.load_spec(spec_file)
     assert [len(b) for b in sweep_lib.batches(spec)] == [2, 1, 2, 1]
     cluster = distributed.LocalCluster(
-        n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+        n_workers=1,
+        threads_per_worker=2,
+        processes=False,
+        protocol="tcp://",
+        host="127.0.0.1",
+        dashboard_address=None,
     )
-    client = distributed.Client(cluster)
     try:
-        rows, failures = dask_sweep.cluster_sweep(spec, tmp_path / "out", client)
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        rows, failures = dask_sweep.cluster_sweep(spec, tmp_path / "out", address)
     finally:
-        client.close()
         cluster.close()
     assert calls.count(1) == 1 + dask_sweep.RETRIES and sorted(set(calls)) == [0, 1, 2, 3]
     assert [f.batch for f in failures] == [1] and failures[0].runs == (2,)

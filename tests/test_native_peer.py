@@ -1,14 +1,11 @@
-"""The numba peer (benchmarks/native_peer.py) equals the JAX search energy, as the NumPy peer
+"""The numba peer (jaxbump/native_peer.py) equals the JAX search energy, as the NumPy peer
 does: it is what `jaxbump bench` measures the compiled batch against, so it must compute the
 same thing."""
-
-import importlib.util
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import ROOT
 from test_numpy_peer import numpy_peer, peer_scene
 
 from jaxbump import ga
@@ -17,11 +14,7 @@ from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
 
 pytest.importorskip("numba")
-_spec = importlib.util.spec_from_file_location(
-    "native_peer", ROOT / "benchmarks" / "native_peer.py"
-)
-native_peer = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(native_peer)
+from jaxbump import native_peer  # noqa: E402  (after the importorskip)
 
 
 @pytest.mark.parametrize("name", ["scene1", "scene3", "continuous"])

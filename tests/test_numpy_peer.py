@@ -1,8 +1,5 @@
-"""The JAX search objective against the NumPy peer (benchmarks/numpy_peer.py), and the peer's
+"""The JAX search objective against the NumPy peer (jaxbump/numpy_peer.py), and the peer's
 surface against scipy: the peer is the benchmark's baseline and an independent oracle."""
-
-import importlib.util
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -10,17 +7,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import NdBSpline
 
-from jaxbump import ga
+from jaxbump import ga, numpy_peer
 from jaxbump.chromosome import Chromosome
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene, parse_scene
 from jaxbump.surface import knot_vector, z_values
-
-_spec = importlib.util.spec_from_file_location(
-    "numpy_peer", Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_peer.py"
-)
-numpy_peer = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(numpy_peer)
 
 CONTINUOUS = """
 name = "continuous"

@@ -4,14 +4,14 @@ compiled JAX batch against (`native_evaluations_per_s`, `speedup_vs_native`), an
 check that it equals the JAX search energy (tests/test_native_peer.py).
 
 Same chromosome (tour, task, inter; "paper" or "keyed" encoding, chromosome.py) and the same
-terms as benchmarks/numpy_peer.py: eqs. 5-9, plus the Flat of `motion_samples`
+terms as jaxbump/numpy_peer.py: eqs. 5-9, plus the Flat of `motion_samples`
 configurations inside every move, Flat and the motion samples weighted by
 max(w2, w1 violation_price). The surface is evaluated per point the way a native programmer
 would: the span's basis polynomials from a table (jaxbump.surface.basis_table, a table of
 numbers like the control net, not the JAX evaluation), Horner's rule, and the (p + 1)(q + 1)
 control heights. Needs the optional extra `bench` (numba).
 
-    python benchmarks/native_peer.py configs/scene3.toml --population 10000
+    python -m jaxbump.native_peer configs/scene3.toml --population 10000
 """
 
 from __future__ import annotations
@@ -238,9 +238,8 @@ class NativePeer:
 
 
 def main():
-    from numpy_peer import Peer, random_population  # benchmarks/, the script's folder
-
     from jaxbump import load_scene
+    from jaxbump.numpy_peer import Peer, random_population
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scene")

@@ -9,7 +9,7 @@ JAX code: the B-spline basis is the Cox-de Boor triangle (The NURBS Book, A2.2) 
 points, on the clamped uniform knot vector; lengths in world units, converted to the unit square
 only where the surface is read and D is measured.
 
-    python benchmarks/numpy_peer.py configs/scene3.toml --population 10000
+    python -m jaxbump.numpy_peer configs/scene3.toml --population 10000
 """
 
 from __future__ import annotations
