@@ -22,6 +22,9 @@ from jaxbump.scene import Scene
 _CHUNK = 4096  # sample configurations per batch of segment tests
 _DEPTH_POINTS = 65  # points per link used to measure penetration depth (collision is exact)
 LIMIT_TOLERANCE = 1e-6  # rad: float32 storage of a clipped angle may pass a limit by an ulp
+# A plan puts its tip on a task point when it misses it by at most this fraction of the
+# workspace size (the quality benchmarks' "ok"; IK repair lands within about 1e-6 of it).
+POSITION_TOLERANCE = 1e-3
 
 
 class SolutionError(ValueError):
@@ -218,3 +221,11 @@ def verify(scene: Scene, solution, *, resolution: float | None = None) -> Verifi
         worst_fraction=float(frac[worst_at]),
         num_samples=len(samples),
     )
+
+
+def missed_tasks(scene: Scene, solution, check: Verification) -> list[tuple[int, float]]:
+    """(task id, 1-based, and its position error in world units) of every task point the
+    solution misses by more than POSITION_TOLERANCE of the workspace size, in tour order."""
+    tour, _, _ = solution_arrays(scene, solution)
+    limit = POSITION_TOLERANCE * scene.size
+    return [(int(t) + 1, e) for t, e in zip(tour, check.position_errors, strict=True) if e > limit]

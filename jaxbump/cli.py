@@ -19,12 +19,19 @@ from jaxbump.sweep import SweepError
 
 # Exit codes: 0 a collision-free plan; 1 a numerical or internal failure; 2 bad input (scene,
 # result, options, memory); 3 the plan collides by the exact check (solve writes result.json,
-# marked so, and no trajectory.csv; export refuses it without --force).
+# marked so, and no trajectory.csv; export refuses it without --force); 4 the plan misses a
+# task point by more than checker.POSITION_TOLERANCE of the workspace (result.json, no
+# trajectory.csv).
 EXIT_COLLIDES = 3
+EXIT_MISSES = 4
 
 
 class CollidingPlan(RuntimeError):
     """A result that collides by the exact check, where a collision-free one is needed."""
+
+
+class MissedTasks(RuntimeError):
+    """A result whose tip misses a task point, where an accurate one is needed."""
 
 
 def _solve(args) -> int:
@@ -48,10 +55,13 @@ def _solve(args) -> int:
         islands=args.islands,
         runs=args.runs,
     )
+    from jaxbump.checker import POSITION_TOLERANCE, missed_tasks
+
     out.mkdir(parents=True, exist_ok=True)
     sol.result.write(out / "result.json")
     trajectory = out / "trajectory.csv"
-    if sol.result.collision_free:
+    missed = missed_tasks(scene, sol.result, sol.verification)
+    if sol.result.collision_free and not missed:
         write_atomic(trajectory, export.to_csv(export.trajectory(scene, sol.result)))
     elif trajectory.exists():
         trajectory.unlink()  # an earlier run's trajectory must not pass for this result's
@@ -76,14 +86,33 @@ def _solve(args) -> int:
         print(f"  {r.variant}: {r.refinement}")
     if not r.collision_free:
         print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
+        from jaxbump.reachability import blocked_summary
+
         v = sol.verification
         print(
             f"jaxbump: {r.scene}: the best plan found collides (exact check: min clearance "
-            f"{v.min_clearance:.4g} at move {v.worst_move + 1}); result.json is marked "
-            "collision_free false and no trajectory.csv was written",
+            f"{v.min_clearance:.4g} at move {v.worst_move + 1}); {blocked_summary(scene)}; "
+            "result.json is marked collision_free false and no trajectory.csv was written",
             file=sys.stderr,
         )
         return EXIT_COLLIDES
+    if missed:
+        from jaxbump.reachability import probe
+
+        print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
+        reach = {t.task: t for t in probe(scene)}
+        what = ", ".join(
+            f"task {k} at ({reach[k].point[0]:.4g}, {reach[k].point[1]:.4g}) by {e:.3g}"
+            + (" (out of the arm's reach within its joint limits)" if not reach[k].reached else "")
+            for k, e in missed
+        )
+        print(
+            f"jaxbump: {r.scene}: the best plan found misses {what} (tolerance "
+            f"{POSITION_TOLERANCE * scene.size:.3g}, {POSITION_TOLERANCE:g} of the workspace); "
+            "no trajectory.csv was written",
+            file=sys.stderr,
+        )
+        return EXIT_MISSES
     print(f"  wrote result.json, history.csv, convergence.png, tour.png, trajectory.csv in {out}")
     return 0
 
@@ -174,11 +203,12 @@ def _plot(args) -> int:
 
 
 def _verify(args) -> int:
-    from jaxbump.checker import verify
+    from jaxbump.checker import missed_tasks, verify
 
     scene = load_scene(args.scene)
     result = load_result(args.result)
     check = verify(scene, result)
+    missed = missed_tasks(scene, result, check)
     if args.json:
         print(json.dumps(check.as_dict()))
     else:
@@ -189,8 +219,9 @@ def _verify(args) -> int:
         )
         print(f"max_position_error: {check.max_position_error:.6g}")
         print(f"joint_limit_violations: {len(check.joint_limit_violations)}")
+        print(f"missed_tasks: {' '.join(str(k) for k, _ in missed) or 'none'}")
         print(f"samples checked: {check.num_samples}")
-    ok = check.collision_free and not check.joint_limit_violations
+    ok = check.collision_free and not check.joint_limit_violations and not missed
     return 0 if ok else 1
 
 
@@ -207,7 +238,7 @@ def _export(args) -> int:
         raise ExportError("--rate must be > 0")
     if not args.dwell >= 0:
         raise ExportError("--dwell must be >= 0")
-    from jaxbump.checker import verify
+    from jaxbump.checker import POSITION_TOLERANCE, missed_tasks, verify
 
     check = verify(scene, result)  # the exact checker decides, not the file's own flag
     if not check.collision_free and not args.force:
@@ -215,6 +246,13 @@ def _export(args) -> int:
             f"{args.result}: the plan collides (exact check: min clearance "
             f"{check.min_clearance:.4g} at move {check.worst_move + 1}); nothing written "
             "(--force exports it anyway)"
+        )
+    missed = missed_tasks(scene, result, check)
+    if missed and not args.force:
+        what = ", ".join(f"task {k} by {e:.3g}" for k, e in missed)
+        raise MissedTasks(
+            f"{args.result}: the plan misses {what} (tolerance "
+            f"{POSITION_TOLERANCE * scene.size:.3g}); nothing written (--force exports it anyway)"
         )
     traj = export.trajectory(scene, result, dwell=args.dwell, rate=args.rate)
     text = export.to_json(traj) + "\n" if args.format == "json" else export.to_csv(traj)
@@ -552,6 +590,9 @@ def main(argv=None) -> int:
     except CollidingPlan as err:
         print(f"jaxbump: {err}", file=sys.stderr)
         return EXIT_COLLIDES
+    except MissedTasks as err:
+        print(f"jaxbump: {err}", file=sys.stderr)
+        return EXIT_MISSES
     except ObjectiveError as err:  # a numerical failure, not bad input: exit 1, one line
         print(f"jaxbump: {err}", file=sys.stderr)
         return 1

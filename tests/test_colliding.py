@@ -43,6 +43,8 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == EXIT_COLLIDES == 3
     assert err.count("\n") == 1 and "collides" in err
+    # both task points have free configurations (reachability.probe): it is the move
+    assert "every task point has collision-free configurations" in err
     doc = json.loads((out / "result.json").read_text())
     assert doc["collision_free"] is False
     # 2 runs of 10 generations, then the retry (solve.RETRY_MOTION_FACTOR): 10 more

@@ -1,0 +1,110 @@
+"""Task points without a collision-free configuration (jaxbump/reachability.py), named when a
+plan collides: a point boxed in by a closed frame (every configuration that reaches it crosses
+the frame, by geometry alone), points out of reach within the joint limits, and free points."""
+
+import json
+
+import numpy as np
+from collision_oracle import collides
+
+from jaxbump.cli import EXIT_COLLIDES, EXIT_MISSES, main
+from jaxbump.reachability import blocked_summary, probe
+from jaxbump.scene import parse_scene
+
+# Task 2 sits inside a closed square frame of four bars 0.2 thick (they overlap at the
+# corners): the tip inside, the base outside, so every arm reaching it crosses a bar.
+FRAME = """
+name = "frame"
+[workspace]
+origin = [-10.0, -10.0]
+size = 20.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [4.0, 4.0]
+joint_velocity = 0.6
+{limits}
+[[obstacle]]
+polygon = [[-0.8, 4.2], [0.8, 4.2], [0.8, 4.4], [-0.8, 4.4]]
+[[obstacle]]
+polygon = [[-0.8, 5.6], [0.8, 5.6], [0.8, 5.8], [-0.8, 5.8]]
+[[obstacle]]
+polygon = [[-0.8, 4.3], [-0.6, 4.3], [-0.6, 5.7], [-0.8, 5.7]]
+[[obstacle]]
+polygon = [[0.6, 4.3], [0.8, 4.3], [0.8, 5.7], [0.6, 5.7]]
+[[task]]
+point = [5.0, 0.0]
+[[task]]
+point = [0.0, 5.0]
+[[task]]
+point = [-5.0, -1.0]
+"""
+
+
+def frame(limits=""):
+    return parse_scene(FRAME.format(limits=limits))
+
+
+def test_a_boxed_in_task_is_blocked_and_the_others_are_free():
+    scene = frame()
+    reach = probe(scene, num=512)
+    assert [r.task for r in reach] == [1, 2, 3]
+    assert [r.blocked for r in reach] == [False, True, False]
+    boxed = reach[1]
+    assert boxed.reached == 512 and boxed.free == 0 and boxed.best_clearance < 0
+    # the free points are 4.2 from the nearest bar or wall at best (a link along the x axis)
+    assert reach[0].free > 0 and 0 < reach[0].best_clearance <= 4.2 + 1e-9
+    text = blocked_summary(scene, num=512)
+    assert text.startswith("task 2 at (0, 5) has no collision-free configuration among 512")
+    assert "task 1" not in text and "task 3" not in text
+
+
+def test_points_out_of_reach_within_the_joint_limits_are_named():
+    # shoulder in [-0.5, 0.5], elbow in [-2.5, 2.5]: (5, 0) needs a shoulder of +-0.896 rad,
+    # (-5, -1) points backwards; neither can be reached. (0, 5) is out of reach too.
+    scene = frame("joint_limits = [[-0.5, 0.5], [-2.5, 2.5]]")
+    reach = probe(scene, num=512)
+    assert [r.reached for r in reach] == [0, 0, 0]
+    assert blocked_summary(scene, num=512).count("is out of the arm's reach") == 3
+    # with the elbow free enough, (5, 0) comes within reach: cos(elbow) = -7/32
+    scene = frame("joint_limits = [[-1.0, 1.0], [-2.5, 2.5]]")
+    reach = probe(scene, num=512)
+    elbow = np.arccos(-7 / 32)
+    assert elbow < 2.5 and reach[0].reached > 0 and reach[0].free > 0
+
+
+def test_a_solve_that_cannot_avoid_the_frame_names_the_task(tmp_path, capsys):
+    scene_file = tmp_path / "frame.toml"
+    scene_file.write_text(FRAME.format(limits=""))
+    out = tmp_path / "run"
+    argv = ["solve", str(scene_file), "--out", str(out), "--population", "20"]
+    assert main([*argv, "--generations", "5", "--runs", "1", "--quiet"]) == EXIT_COLLIDES
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "the best plan found collides" in err
+    assert "task 2 at (0, 5) has no collision-free configuration" in err
+    assert "task 1" not in err and "task 3" not in err
+    assert not (out / "trajectory.csv").exists()
+    assert collides(frame(), json.loads((out / "result.json").read_text()))
+
+
+def test_a_plan_that_misses_unreachable_points_exits_4_without_a_trajectory(tmp_path, capsys):
+    """Joint limits put every point out of reach: the plan is collision-free but misses them.
+    Not a success: exit 4, result.json, no trajectory.csv; export refuses, verify exits 1."""
+    text = FRAME.format(limits="joint_limits = [[-0.5, 0.5], [-2.5, 2.5]]")
+    text = text[: text.index("[[obstacle]]")] + text[text.index("[[task]]") :]
+    scene_file = tmp_path / "limits.toml"
+    scene_file.write_text(text)
+    out = tmp_path / "run"
+    argv = ["solve", str(scene_file), "--out", str(out), "--population", "20"]
+    assert main([*argv, "--generations", "5", "--runs", "1", "--quiet"]) == EXIT_MISSES == 4
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the best plan found misses task" in err
+    assert err.count("(out of the arm's reach within its joint limits)") == 3
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["collision_free"] is True and doc["max_position_error"] > 0.5
+    assert not (out / "trajectory.csv").exists()
+    export = ["export", str(scene_file), str(out / "result.json"), "--out", str(tmp_path / "t")]
+    assert main(export) == EXIT_MISSES and not (tmp_path / "t").exists()
+    assert "the plan misses task" in capsys.readouterr().err
+    assert main(["verify", str(scene_file), str(out / "result.json")]) == 1
+    assert "missed_tasks: " in capsys.readouterr().out
