@@ -11,8 +11,8 @@ import json
 
 from collision_oracle import collides
 
-from jaxbump.cli import EXIT_COLLIDES, main
-from jaxbump.scene import load_scene
+from jaxbump.cli import EXIT_COLLIDES, EXIT_MISSES, main
+from jaxbump.scene import load_scene, parse_scene
 
 THIN_WALL = """
 name = "thin-wall"
@@ -57,3 +57,83 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
     assert not target.exists()
     assert main(export + ["--out", str(target), "--force"]) == 0
     assert target.read_text().startswith("t,joint_1,joint_2")
+
+
+# Two task points, as THIN_WALL (so the solves below share its compiled programs): (5, 0) is
+# free, (0, 5) is boxed in by a closed frame of four bars (test_reachability.py).
+FRAME = """
+name = "frame"
+[workspace]
+origin = [-10.0, -10.0]
+size = 20.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [4.0, 4.0]
+joint_velocity = 0.6
+[[obstacle]]
+polygon = [[-0.8, 4.2], [0.8, 4.2], [0.8, 4.4], [-0.8, 4.4]]
+[[obstacle]]
+polygon = [[-0.8, 5.6], [0.8, 5.6], [0.8, 5.8], [-0.8, 5.8]]
+[[obstacle]]
+polygon = [[-0.8, 4.3], [-0.6, 4.3], [-0.6, 5.7], [-0.8, 5.7]]
+[[obstacle]]
+polygon = [[0.6, 4.3], [0.8, 4.3], [0.8, 5.7], [0.6, 5.7]]
+[[task]]
+point = [5.0, 0.0]
+[[task]]
+point = [0.0, 5.0]
+"""
+
+# No obstacle; the shoulder in [-0.5, 0.5] and the elbow in [-2.5, 2.5] put both points out of
+# reach ((5, 0) needs a shoulder of +-0.896 rad, (-5, -1) points backwards).
+LIMITS = """
+name = "limits"
+[workspace]
+origin = [-10.0, -10.0]
+size = 20.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [4.0, 4.0]
+joint_velocity = 0.6
+joint_limits = [[-0.5, 0.5], [-2.5, 2.5]]
+[[task]]
+point = [5.0, 0.0]
+[[task]]
+point = [-5.0, -1.0]
+"""
+
+
+def solve_cli(tmp_path, text, capsys):
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(text)
+    out = tmp_path / "run"
+    argv = ["solve", str(scene_file), "--out", str(out), "--population", "30"]
+    code = main(argv + ["--generations", "10", "--quiet"])
+    return code, capsys.readouterr().err, scene_file, out
+
+
+def test_a_solve_that_cannot_avoid_the_frame_names_the_task(tmp_path, capsys):
+    code, err, _, out = solve_cli(tmp_path, FRAME, capsys)
+    assert code == EXIT_COLLIDES
+    assert err.count("\n") == 1 and "the best plan found collides" in err
+    assert "task 2 at (0, 5) has no collision-free configuration" in err
+    assert "task 1" not in err
+    assert not (out / "trajectory.csv").exists()
+    assert collides(parse_scene(FRAME), json.loads((out / "result.json").read_text()))
+
+
+def test_a_plan_that_misses_unreachable_points_exits_4_without_a_trajectory(tmp_path, capsys):
+    """Collision-free but off its task points: not a success. Exit 4, result.json, no
+    trajectory.csv; export refuses it, verify exits 1."""
+    code, err, scene_file, out = solve_cli(tmp_path, LIMITS, capsys)
+    assert code == EXIT_MISSES == 4
+    assert err.count("\n") == 1 and "the best plan found misses task" in err
+    assert err.count("(out of the arm's reach within its joint limits)") == 2
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["collision_free"] is True and doc["max_position_error"] > 0.5
+    assert not (out / "trajectory.csv").exists()
+    export = ["export", str(scene_file), str(out / "result.json"), "--out", str(tmp_path / "t")]
+    assert main(export) == EXIT_MISSES and not (tmp_path / "t").exists()
+    assert "the plan misses task" in capsys.readouterr().err
+    assert main(["verify", str(scene_file), str(out / "result.json")]) == 1
+    assert "missed_tasks: " in capsys.readouterr().out

@@ -1,13 +1,10 @@
-"""Task points without a collision-free configuration (jaxbump/reachability.py), named when a
-plan collides: a point boxed in by a closed frame (every configuration that reaches it crosses
-the frame, by geometry alone), points out of reach within the joint limits, and free points."""
-
-import json
+"""Task points without a collision-free configuration (jaxbump/reachability.py): a point boxed
+in by a closed frame (every configuration that reaches it crosses the frame, by geometry
+alone), points out of reach within the joint limits, and free points. The solves that name them
+(exit 3 and 4) are in test_colliding.py, beside the thin wall whose compiled programs they share."""
 
 import numpy as np
-from collision_oracle import collides
 
-from jaxbump.cli import EXIT_COLLIDES, EXIT_MISSES, main
 from jaxbump.reachability import blocked_summary, probe
 from jaxbump.scene import parse_scene
 
@@ -70,41 +67,3 @@ def test_points_out_of_reach_within_the_joint_limits_are_named():
     reach = probe(scene, num=512)
     elbow = np.arccos(-7 / 32)
     assert elbow < 2.5 and reach[0].reached > 0 and reach[0].free > 0
-
-
-def test_a_solve_that_cannot_avoid_the_frame_names_the_task(tmp_path, capsys):
-    scene_file = tmp_path / "frame.toml"
-    scene_file.write_text(FRAME.format(limits=""))
-    out = tmp_path / "run"
-    argv = ["solve", str(scene_file), "--out", str(out), "--population", "20"]
-    assert main([*argv, "--generations", "5", "--runs", "1", "--quiet"]) == EXIT_COLLIDES
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1
-    assert "the best plan found collides" in err
-    assert "task 2 at (0, 5) has no collision-free configuration" in err
-    assert "task 1" not in err and "task 3" not in err
-    assert not (out / "trajectory.csv").exists()
-    assert collides(frame(), json.loads((out / "result.json").read_text()))
-
-
-def test_a_plan_that_misses_unreachable_points_exits_4_without_a_trajectory(tmp_path, capsys):
-    """Joint limits put every point out of reach: the plan is collision-free but misses them.
-    Not a success: exit 4, result.json, no trajectory.csv; export refuses, verify exits 1."""
-    text = FRAME.format(limits="joint_limits = [[-0.5, 0.5], [-2.5, 2.5]]")
-    text = text[: text.index("[[obstacle]]")] + text[text.index("[[task]]") :]
-    scene_file = tmp_path / "limits.toml"
-    scene_file.write_text(text)
-    out = tmp_path / "run"
-    argv = ["solve", str(scene_file), "--out", str(out), "--population", "20"]
-    assert main([*argv, "--generations", "5", "--runs", "1", "--quiet"]) == EXIT_MISSES == 4
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "the best plan found misses task" in err
-    assert err.count("(out of the arm's reach within its joint limits)") == 3
-    doc = json.loads((out / "result.json").read_text())
-    assert doc["collision_free"] is True and doc["max_position_error"] > 0.5
-    assert not (out / "trajectory.csv").exists()
-    export = ["export", str(scene_file), str(out / "result.json"), "--out", str(tmp_path / "t")]
-    assert main(export) == EXIT_MISSES and not (tmp_path / "t").exists()
-    assert "the plan misses task" in capsys.readouterr().err
-    assert main(["verify", str(scene_file), str(out / "result.json")]) == 1
-    assert "missed_tasks: " in capsys.readouterr().out

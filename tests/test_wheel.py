@@ -45,7 +45,8 @@ def test_the_wheel_installs_and_runs_without_the_source_tree(tmp_path):
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
     bin_dir = env_dir / "bin"
-    run([bin_dir / "python", "-m", "pip", "install", "-q", str(wheel)], tmp_path)
+    # --no-compile: no .pyc for all of jax and scipy up front (imports compile what they use)
+    run([bin_dir / "python", "-m", "pip", "install", "-q", "--no-compile", str(wheel)], tmp_path)
     work = tmp_path / "work"  # not the repository: only the installed package is importable
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
