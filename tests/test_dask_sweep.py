@@ -27,6 +27,8 @@ generations = 6
 stall_generations = 6
 runs = 1
 motion_samples = 0
+two_opt = 0
+elbow_flip = false
 """
 
 
