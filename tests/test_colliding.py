@@ -7,9 +7,18 @@ a two-link arm whose first link is 4 long. The base joint's limits [0, 2 pi) do 
 the first link must sweep through the direction of the wall, and it reaches past 3.5.
 """
 
+import contextlib
+import io
 import json
+import tempfile
+import types
+from pathlib import Path
 
+import numpy as np
+import pytest
 from collision_oracle import collides
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from jaxbump.cli import EXIT_COLLIDES, EXIT_MISSES, main
 from jaxbump.scene import load_scene, parse_scene
@@ -137,3 +146,82 @@ def test_a_plan_that_misses_unreachable_points_exits_4_without_a_trajectory(tmp_
     assert "the plan misses task" in capsys.readouterr().err
     assert main(["verify", str(scene_file), str(out / "result.json")]) == 1
     assert "missed_tasks: " in capsys.readouterr().out
+
+
+# A family of thin walls between the two task points of THIN_WALL (same shapes, so the same
+# compiled programs): thickness a fraction of the grid spacing, tilted from the vertical, 4
+# long. Centred at y = 5.5 (from about 3.5 up) the first link cannot pass it (exit 3); centred
+# at 6.6 (from 4.6 up, beyond the first link) a folded arm can (exit 0, mostly).
+SPACING = 20.0 / 64
+
+
+def thin_wall_scene(fraction, degrees, centre_y, shift=0.0):
+    half_t, half_l = 0.5 * fraction * SPACING, 2.0
+    a = np.radians(degrees)
+    along, across = np.array([np.sin(a), np.cos(a)]), np.array([np.cos(a), -np.sin(a)])
+    centre = np.array([shift, centre_y])
+    signs = ((-1, -1), (-1, 1), (1, 1), (1, -1))
+    corners = [centre + s * half_l * along + u * half_t * across for s, u in signs]
+    polygon = ", ".join(f"[{x:.6f}, {y:.6f}]" for x, y in corners)
+    start = THIN_WALL.index("[[obstacle]]")
+    end = THIN_WALL.index("[[task]]")
+    return THIN_WALL[:start] + f"[[obstacle]]\npolygon = [{polygon}]\n" + THIN_WALL[end:]
+
+
+def check_never_exit_0_with_a_collision(tmp_path, text, capsys):
+    """Exit 0 only with a plan an independent check (shapely) finds collision-free and a
+    trajectory; otherwise exit 3 with no trajectory.csv."""
+    code, err, _, out = solve_cli(tmp_path, text, capsys)
+    doc = json.loads((out / "result.json").read_text())
+    if code == 0:
+        assert doc["collision_free"] is True
+        assert not collides(parse_scene(text), doc)
+        assert (out / "trajectory.csv").exists()
+    else:
+        assert code == EXIT_COLLIDES, err
+        assert doc["collision_free"] is False and not (out / "trajectory.csv").exists()
+    return code
+
+
+@pytest.mark.parametrize("centre_y", [5.5, 6.6])
+@pytest.mark.parametrize("fraction", [0.05, 0.3])
+@pytest.mark.parametrize("degrees", [0.0, 15.0, -15.0])
+def test_thin_walls_are_solved_free_or_reported_never_exit_0_colliding(
+    fraction, degrees, centre_y, tmp_path, capsys
+):
+    text = thin_wall_scene(fraction, degrees, centre_y)
+    code = check_never_exit_0_with_a_collision(tmp_path, text, capsys)
+    if centre_y == 5.5:
+        assert code == EXIT_COLLIDES  # unavoidable: the first link reaches past its foot
+
+
+@settings(max_examples=4, deadline=None, derandomize=True)
+@given(
+    st.floats(0.05, 0.3),
+    st.floats(-15.0, 15.0),
+    st.floats(5.5, 6.8),
+    st.floats(-0.3, 0.3),
+)
+def test_random_thin_walls_never_exit_0_with_a_colliding_plan(fraction, degrees, centre_y, shift):
+    with tempfile.TemporaryDirectory() as folder, _Capture() as capsys:
+        text = thin_wall_scene(fraction, degrees, centre_y, shift)
+        check_never_exit_0_with_a_collision(Path(folder), text, capsys)
+
+
+class _Capture:
+    """capsys for a hypothesis example (function-scoped fixtures do not reset between them)."""
+
+    def __enter__(self):
+        self.buf = io.StringIO()
+        self._redirect = contextlib.redirect_stderr(self.buf)
+        self._redirect.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self._redirect.__exit__(*exc)
+
+    def readouterr(self):
+        err = self.buf.getvalue()
+        self.buf.seek(0)
+        self.buf.truncate()
+        return types.SimpleNamespace(err=err)
