@@ -102,7 +102,7 @@ def _solve(args) -> int:
         print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
         reach = {t.task: t for t in probe(scene)}
         what = ", ".join(
-            f"task {k} at ({reach[k].point[0]:.4g}, {reach[k].point[1]:.4g}) by {e:.3g}"
+            f"{reach[k].where} by {e:.3g}"
             + (" (out of the arm's reach within its joint limits)" if not reach[k].reached else "")
             for k, e in missed
         )

@@ -31,6 +31,9 @@ NUM_SAMPLES = 4096
 REACH_TOLERANCE = 1e-4
 
 
+_ik_samples = jax.jit(ik_samples, static_argnums=3)
+
+
 class TaskReach(NamedTuple):
     task: int  # task id, 1-based as in tours
     point: tuple[float, float]  # world units
@@ -42,8 +45,12 @@ class TaskReach(NamedTuple):
     def blocked(self) -> bool:
         return self.free == 0
 
+    @property
+    def where(self) -> str:
+        return f"task {self.task} at ({self.point[0]:.4g}, {self.point[1]:.4g})"
+
     def describe(self, num: int) -> str:
-        where = f"task {self.task} at ({self.point[0]:.4g}, {self.point[1]:.4g})"
+        where = self.where
         if self.reached == 0:
             return f"{where} is out of the arm's reach within its joint limits ({num} samples)"
         return (
@@ -55,9 +62,7 @@ class TaskReach(NamedTuple):
 def probe(scene: Scene, num: int = NUM_SAMPLES, seed: int = 0) -> list[TaskReach]:
     """Sample `num` configurations on every task point and check each exactly (see module)."""
     problem = make_problem(scene)
-    configs, miss = jax.jit(ik_samples, static_argnums=3)(
-        jax.random.key(seed), problem, problem.tasks, num
-    )
+    configs, miss = _ik_samples(jax.random.key(seed), problem, problem.tasks, num)
     configs = np.asarray(configs, float)
     reached = np.asarray(miss) <= REACH_TOLERANCE  # unit-square lengths
     clearance = checker.configuration_clearance(scene, configs)  # (M, num), world units

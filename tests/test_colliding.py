@@ -23,22 +23,23 @@ from hypothesis import strategies as st
 from jaxbump.cli import EXIT_COLLIDES, EXIT_MISSES, main
 from jaxbump.scene import load_scene, parse_scene
 
-THIN_WALL = """
-name = "thin-wall"
-[workspace]
-origin = [-10.0, -10.0]
-size = 20.0
-[robot]
-base = [0.0, 0.0]
-link_lengths = [4.0, 4.0]
-joint_velocity = 0.6
-[[obstacle]]
-polygon = [[-0.06, 3.5], [0.06, 3.5], [0.06, 7.5], [-0.06, 7.5]]
-[[task]]
-point = [1.0, 5.0]
-[[task]]
-point = [-1.0, 5.0]
-"""
+
+def two_link(name, polygons, points, robot=""):
+    """A scene of the arm every test here uses (links 4 + 4, base at the origin, a 20 x 20
+    workspace on the default 64 grid), so that all of them have one Problem shape and share
+    compiled programs. `polygons`: TOML arrays of vertices; `robot`: extra [robot] lines."""
+    text = (
+        f'name = "{name}"\n[workspace]\norigin = [-10.0, -10.0]\nsize = 20.0\n[robot]\n'
+        f"base = [0.0, 0.0]\nlink_lengths = [4.0, 4.0]\njoint_velocity = 0.6\n{robot}"
+    )
+    text += "".join(f"[[obstacle]]\npolygon = {p}\n" for p in polygons)
+    return text + "".join(f"[[task]]\npoint = [{x}, {y}]\n" for x, y in points)
+
+
+THIN_POINTS = [(1.0, 5.0), (-1.0, 5.0)]
+THIN_WALL = two_link(
+    "thin-wall", ["[[-0.06, 3.5], [0.06, 3.5], [0.06, 7.5], [-0.06, 7.5]]"], THIN_POINTS
+)
 
 
 def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
@@ -70,46 +71,19 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
 
 # Two task points, as THIN_WALL (so the solves below share its compiled programs): (5, 0) is
 # free, (0, 5) is boxed in by a closed frame of four bars (test_reachability.py).
-FRAME = """
-name = "frame"
-[workspace]
-origin = [-10.0, -10.0]
-size = 20.0
-[robot]
-base = [0.0, 0.0]
-link_lengths = [4.0, 4.0]
-joint_velocity = 0.6
-[[obstacle]]
-polygon = [[-0.8, 4.2], [0.8, 4.2], [0.8, 4.4], [-0.8, 4.4]]
-[[obstacle]]
-polygon = [[-0.8, 5.6], [0.8, 5.6], [0.8, 5.8], [-0.8, 5.8]]
-[[obstacle]]
-polygon = [[-0.8, 4.3], [-0.6, 4.3], [-0.6, 5.7], [-0.8, 5.7]]
-[[obstacle]]
-polygon = [[0.6, 4.3], [0.8, 4.3], [0.8, 5.7], [0.6, 5.7]]
-[[task]]
-point = [5.0, 0.0]
-[[task]]
-point = [0.0, 5.0]
-"""
+FRAME_BARS = [
+    "[[-0.8, 4.2], [0.8, 4.2], [0.8, 4.4], [-0.8, 4.4]]",
+    "[[-0.8, 5.6], [0.8, 5.6], [0.8, 5.8], [-0.8, 5.8]]",
+    "[[-0.8, 4.3], [-0.6, 4.3], [-0.6, 5.7], [-0.8, 5.7]]",
+    "[[0.6, 4.3], [0.8, 4.3], [0.8, 5.7], [0.6, 5.7]]",
+]
+FRAME = two_link("frame", FRAME_BARS, [(5.0, 0.0), (0.0, 5.0)])
 
 # No obstacle; the shoulder in [-0.5, 0.5] and the elbow in [-2.5, 2.5] put both points out of
 # reach ((5, 0) needs a shoulder of +-0.896 rad, (-5, -1) points backwards).
-LIMITS = """
-name = "limits"
-[workspace]
-origin = [-10.0, -10.0]
-size = 20.0
-[robot]
-base = [0.0, 0.0]
-link_lengths = [4.0, 4.0]
-joint_velocity = 0.6
-joint_limits = [[-0.5, 0.5], [-2.5, 2.5]]
-[[task]]
-point = [5.0, 0.0]
-[[task]]
-point = [-5.0, -1.0]
-"""
+LIMITS = two_link(
+    "limits", [], [(5.0, 0.0), (-5.0, -1.0)], "joint_limits = [[-0.5, 0.5], [-2.5, 2.5]]\n"
+)
 
 
 def solve_cli(tmp_path, text, capsys):
@@ -163,9 +137,7 @@ def thin_wall_scene(fraction, degrees, centre_y, shift=0.0):
     signs = ((-1, -1), (-1, 1), (1, 1), (1, -1))
     corners = [centre + s * half_l * along + u * half_t * across for s, u in signs]
     polygon = ", ".join(f"[{x:.6f}, {y:.6f}]" for x, y in corners)
-    start = THIN_WALL.index("[[obstacle]]")
-    end = THIN_WALL.index("[[task]]")
-    return THIN_WALL[:start] + f"[[obstacle]]\npolygon = [{polygon}]\n" + THIN_WALL[end:]
+    return two_link("thin-wall", [f"[{polygon}]"], THIN_POINTS)
 
 
 def check_never_exit_0_with_a_collision(tmp_path, text, capsys):

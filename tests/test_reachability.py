@@ -4,41 +4,18 @@ alone), points out of reach within the joint limits, and free points. The solves
 (exit 3 and 4) are in test_colliding.py, beside the thin wall whose compiled programs they share."""
 
 import numpy as np
+from test_colliding import FRAME_BARS, two_link
 
 from jaxbump.reachability import blocked_summary, probe
 from jaxbump.scene import parse_scene
 
 # Task 2 sits inside a closed square frame of four bars 0.2 thick (they overlap at the
 # corners): the tip inside, the base outside, so every arm reaching it crosses a bar.
-FRAME = """
-name = "frame"
-[workspace]
-origin = [-10.0, -10.0]
-size = 20.0
-[robot]
-base = [0.0, 0.0]
-link_lengths = [4.0, 4.0]
-joint_velocity = 0.6
-{limits}
-[[obstacle]]
-polygon = [[-0.8, 4.2], [0.8, 4.2], [0.8, 4.4], [-0.8, 4.4]]
-[[obstacle]]
-polygon = [[-0.8, 5.6], [0.8, 5.6], [0.8, 5.8], [-0.8, 5.8]]
-[[obstacle]]
-polygon = [[-0.8, 4.3], [-0.6, 4.3], [-0.6, 5.7], [-0.8, 5.7]]
-[[obstacle]]
-polygon = [[0.6, 4.3], [0.8, 4.3], [0.8, 5.7], [0.6, 5.7]]
-[[task]]
-point = [5.0, 0.0]
-[[task]]
-point = [0.0, 5.0]
-[[task]]
-point = [-5.0, -1.0]
-"""
+POINTS = [(5.0, 0.0), (0.0, 5.0), (-5.0, -1.0)]
 
 
 def frame(limits=""):
-    return parse_scene(FRAME.format(limits=limits))
+    return parse_scene(two_link("frame", FRAME_BARS, POINTS, limits + "\n"))
 
 
 def test_a_boxed_in_task_is_blocked_and_the_others_are_free():
