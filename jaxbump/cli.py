@@ -453,7 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, help="population size")
     p.add_argument("--generations", type=int, help="generations per run")
     p.add_argument(
-        "--runs", type=int, help="successive runs, each seeded by the one before (default 2)"
+        "--runs", type=int, help="successive runs, each seeded by the one before (default 3)"
     )
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--variant", choices=VARIANTS, help="ga (default), ga+refine or memetic")

@@ -20,10 +20,13 @@ Scene II it moved a plan by under 1%; it is a tested building block, not in the 
 
 from __future__ import annotations
 
+import itertools
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxbump import chromosome as chrom_lib
 from jaxbump import kinematics, objective
@@ -269,15 +272,21 @@ def detour_edges(problem: Problem, configs, detours, motion_samples: int, price,
     """(cost (M, C, C), which (M, C, C) int32): every leg from candidate a at position i to b
     at i + 1 costed (`leg_cost`, time + price x violation) through each of the detours
     (D, r, n) offsets, the cheapest kept (`which` says which detour; detour 0 is the direct
-    move, offsets 0).
+    move, offsets 0). `layer_edges` over (configs, configs rolled by one position)."""
+    nxt = jnp.roll(configs, -1, axis=0)
+    return layer_edges(problem, configs, nxt, detours, motion_samples, price, keep)
+
+
+def layer_edges(problem: Problem, a_sets, b_sets, detours, motion_samples: int, price, keep):
+    """(cost (L, C, C), which (L, C, C) int32): for each of L layers, every leg from candidate
+    a of `a_sets` (L, C, n) to b of `b_sets` (L, C, n), costed as in `detour_edges`.
 
     `keep` (static int, or None for every pair): only the `keep` colliding pairs of a layer
     whose direct move is fastest try the other detours. No detour can beat a collision-free
     direct move (a detour's time is at least the direct move's: eq. 6's sum of per-move maxima
     is at least the max of the sums, and violation is >= 0), so the pruning only loses detours
     of colliding legs that are slow even before they go round anything."""
-    nxt = jnp.roll(configs, -1, axis=0)
-    c = configs.shape[1]
+    c = a_sets.shape[1]
 
     def cost_of(a, b, off):
         t, v = leg_cost(problem, a, b, off, motion_samples)
@@ -294,7 +303,7 @@ def detour_edges(problem: Problem, configs, detours, motion_samples: int, price,
             a_set, b_set = x
             return jax.lax.map(lambda a: jax.vmap(lambda b: leg(a, b))(b_set), a_set)
 
-        return jax.lax.map(layer, (configs, nxt))
+        return jax.lax.map(layer, (a_sets, b_sets))
 
     def pruned_layer(x):
         a_set, b_set = x
@@ -318,7 +327,21 @@ def detour_edges(problem: Problem, configs, detours, motion_samples: int, price,
         which = jnp.zeros(c * c, jnp.int32).at[idx].set(jnp.where(better, which_d, 0))
         return cost.reshape(c, c), which.reshape(c, c)
 
-    return jax.lax.map(pruned_layer, (configs, nxt))
+    return jax.lax.map(pruned_layer, (a_sets, b_sets))
+
+
+def cycle_cost(node, edge):
+    """The cost `cycle_dp` finds (node (M, C), edge (M, C, C) as there), without the choice:
+    a min-plus product of the M legs, the cheapest closed path over every start. M >= 2."""
+    m = node.shape[0]
+    paths = node[0][:, None] + edge[0] + node[1][None]  # (start, candidate at position 1)
+
+    def forward(paths, i):
+        through = paths[:, :, None] + edge[i][None]  # (start, a at i, b at i + 1)
+        return jnp.min(through, axis=1) + node[i + 1][None], None
+
+    paths, _ = jax.lax.scan(forward, paths, jnp.arange(1, m - 1))
+    return jnp.min(paths + edge[m - 1].T)
 
 
 def seed_plan(
@@ -362,45 +385,64 @@ SCREEN_DETOURS = 16
 SCREEN_FINALISTS = 1
 # Motion samples per move of the full seed_plan (the next run checks 16 and mends the rest).
 SEED_MOTION_SAMPLES = 8
-# Above this many 2-opt neighbours only adjacent swaps are screened.
-MAX_SCREENED_TOURS = 8
+# Up to this many orders of positions 1..M-1 ((M - 1)! <= MAX_ALL_TOURS: M <= 7) the screen
+# costs every tour; above, the 2-opt and or-opt neighbours of the run's best tour.
+MAX_ALL_TOURS = 720
 
 
-def neighbour_tours(tour) -> jax.Array:
-    """(T, M) int32: `tour` (M,) first, then every tour one 2-opt move away (a segment of
-    positions 1..M-1 reversed; position 0 stays, so each cycle appears once per direction), or
-    only the adjacent swaps when those are more than MAX_SCREENED_TOURS. Static shapes: T
-    depends on M only."""
+def screened_tours(tour) -> jax.Array:
+    """(T, M) int32: `tour` (M,) first, then the other tours the screen costs. Position 0
+    stays (each cycle appears once per direction: legs with detours cost differently either
+    way). Every order of the other positions when there are at most MAX_ALL_TOURS of them;
+    else every tour one 2-opt move (a segment of positions 1..M-1 reversed) or one or-opt move
+    (one position moved elsewhere) away. Static shapes: T depends on M only."""
     m = tour.shape[0]
-    pairs = [(i, j) for i in range(1, m - 1) for j in range(i + 1, m)]
-    if len(pairs) > MAX_SCREENED_TOURS:
-        pairs = [(i, i + 1) for i in range(1, m - 1)]
-    rows = [jnp.arange(m)]
-    for i, j in pairs:
-        idx = list(range(m))
-        idx[i : j + 1] = idx[i : j + 1][::-1]
-        rows.append(jnp.asarray(idx))
-    return tour[jnp.stack(rows)].astype(jnp.int32)
+    if math.factorial(m - 1) <= MAX_ALL_TOURS:
+        rows = [(0, *p) for p in itertools.permutations(range(1, m))]  # the identity first
+    else:
+        rows = [tuple(range(m))]
+        for i in range(1, m - 1):
+            for j in range(i + 1, m):
+                idx = list(range(m))
+                idx[i : j + 1] = idx[i : j + 1][::-1]
+                rows.append(tuple(idx))
+        for i in range(1, m):
+            for j in range(1, m):
+                idx = [k for k in range(m) if k != i]
+                idx.insert(j, i)
+                rows.append(tuple(idx))
+        rows = list(dict.fromkeys(rows))  # distinct, in order
+    return tour[jnp.asarray(rows)].astype(jnp.int32)
 
 
 def screen_tours(key, problem: Problem, chrom: Chromosome):
-    """(tours (T, M), DP costs (T,)) of `chrom`'s tour and its `neighbour_tours`, each by a
-    small `seed_plan` (SCREEN_CANDIDATES candidates, SCREEN_MOTION_SAMPLES motion samples),
-    the same key for every tour so that they compare on the same candidates."""
-    tours = neighbour_tours(chrom.tour)
+    """(tours (T, M), DP costs (T,)): `chrom`'s tour and the other `screened_tours`, each
+    costed by the cycle DP over the same SCREEN_CANDIDATES candidates per task (the
+    chromosome's own configuration and coherent ones) with SCREEN_MOTION_SAMPLES motion samples
+    and SCREEN_DETOURS sampled detours per leg (pruned as in `seed_plan`). The legs are costed
+    once per ordered pair of tasks, M (M - 1) layers of C^2 (what costing the M legs of M - 1
+    tours would take), and every tour's cost is then a min-plus product over its legs."""
+    m, n = chrom.task.shape
+    r = chrom.inter.shape[1]
+    c = SCREEN_CANDIDATES
+    tours = screened_tours(chrom.tour)
+    key_q, key_d = jax.random.split(key)
+    coherent, miss = coherent_candidates(key_q, problem, problem.tasks, c - 1)
+    configs, node = _with_own(problem, chrom.task, problem.tasks, coherent, miss)
+    offsets = DETOUR_SIGMA * jax.random.normal(key_d, (SCREEN_DETOURS, r, n), configs.dtype)
+    offsets = offsets.at[0].set(0.0)
+    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    src, dst = np.nonzero(~np.eye(m, dtype=bool))
+    keep = max(1, c * c // DETOUR_PRUNE)
+    pair, _ = layer_edges(
+        problem, configs[src], configs[dst], offsets, SCREEN_MOTION_SAMPLES, price, keep
+    )
+    edge = jnp.full((m, m, c, c), jnp.inf, pair.dtype).at[src, dst].set(pair)
 
     def cost(tour):
-        _, c = seed_plan(
-            key,
-            problem,
-            chrom._replace(tour=tour),
-            SCREEN_CANDIDATES,
-            SCREEN_MOTION_SAMPLES,
-            SCREEN_DETOURS,
-        )
-        return c
+        return cycle_cost(price * node[tour], edge[tour, jnp.roll(tour, -1)])
 
-    return tours, jax.lax.map(cost, tours)
+    return tours, jax.lax.map(cost, tours, batch_size=8)
 
 
 screen_tours_jit = jax.jit(screen_tours)

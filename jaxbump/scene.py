@@ -206,7 +206,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "crossover_rate": (number(0.0, 1.0), 0.75),
         "mutation_rate": (number(0.0, 1.0), 0.035),
         "seeding_fraction": (number(0.0, 1.0), 0.1),
-        "runs": (integer(1, 1000), 2),
+        "runs": (integer(1, 1000), 3),
         "seed": (integer(0, 2**31 - 1), 0),
         # Beyond the paper (jaxbump.ga.PRESETS gives each preset's values for these).
         "preset": (choice("default", "paper"), "default"),

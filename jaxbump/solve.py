@@ -2,9 +2,9 @@
 
 Run k + 1 starts from a random population whose first `seeding_fraction` share is taken from
 run k's best (the best-ever chromosome, then the best of its final population). When all runs
-are done, the best distinct candidates (every run's best-ever, then the last population's
-best) are checked by the exact checker, and the lowest-E collision-free one is returned; if none
-is collision-free, the lowest-E one, reported as such.
+are done, the best distinct candidates (every run's best-ever and the best of its final
+population) are checked by the exact checker, and the fastest one that is collision-free and on every
+task point is returned (`choose`); if none is collision-free, the lowest-E one, reported as such.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 from jaxbump import checkpoint as checkpoint_lib
 from jaxbump import chromosome as chrom_lib
 from jaxbump import cluster, ga, objective
-from jaxbump.checker import Verification, verify
+from jaxbump.checker import Verification, missed_tasks, verify
 from jaxbump.problem import Plan, make_problem
 from jaxbump.result import Result
 from jaxbump.scene import GA_KEYS, Scene, check_ga_table
@@ -53,8 +53,9 @@ def check_objective(scene: Scene, problem, plan: Plan, config: ga.GAConfig, wher
     )
 
 
-# The last run's best individuals that join the candidates (`choose` checks them exactly,
-# best E first, with every run's best, until one is collision-free).
+# Each run's best individuals that join the candidates (`choose` checks them exactly, fastest
+# first, until one is collision-free and on every task point): the fastest feasible plan of a
+# run is often not its lowest E.
 NUM_CANDIDATES = 32
 # When the chosen plan collides (exact check), one more run with this many times the motion
 # samples (at least 8 before, at most MAX_MOTION_SAMPLES after), seeded from the best candidates
@@ -314,14 +315,13 @@ def solve(
             start_tour=starts[min(run, 1)] if run_tour is None else run_tour,
         )
         total_generations += int(state.generation)
-        candidates.append(ga.top_individuals(state, 1))
+        candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
         if _cluster_seeding(s, tour) and run + 1 < s.runs:
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
             seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
             run_params = fixed_params
         elif num_seeds > 0 and run + 1 < s.runs:
             seeds = ga.top_individuals(state, num_seeds)
-    candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
     if bar is not None:
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
@@ -385,8 +385,9 @@ def _cluster_seeding(s: Settings, tour) -> bool:
 
 
 def _with_cluster_seed(key, problem, state, num):
-    """(seeds, tour) for the next run. The run's best tour and its 2-opt neighbours are
-    screened (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
+    """(seeds, tour) for the next run. The run's best tour and the other screened tours
+    (cluster.screened_tours: every tour up to M = 7, else 2-opt and or-opt neighbours) are
+    costed (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
     individual is re-planned by the cluster DP (cluster.seed_plan, `num` coherent candidates
     per task, legs with detours), and the finalist whose plan the DP costs least is the tour.
     Seeds: that plan and the best individual itself moved onto the tour."""
@@ -412,6 +413,14 @@ def _with_cluster_seed(key, problem, state, num):
 _pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)
 
 
+def _cycle_time(problem, chrom: ga.Chromosome, encoding: str):
+    """Eq. 7 cycle time of one chromosome."""
+    return objective.terms(problem, chrom_lib.decode(problem, chrom, encoding)).cycle_time
+
+
+_pool_cycle_times = jax.jit(jax.vmap(_cycle_time, in_axes=(None, 0, None)), static_argnums=2)
+
+
 def start_tours(scene: Scene, s: Settings):
     """(first run's, later runs') `start_tour` arrays for ga.init: with euclidean_start the
     first run's population all starts on the shortest Euclidean tour (baseline.euclidean_tour),
@@ -426,26 +435,37 @@ def start_tours(scene: Scene, s: Settings):
 
 
 def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):
-    """The plan a solve returns from its candidates `pool` (leading axis k): the distinct ones
-    in the search's order (E, or constraint domination with "deb"), checked exactly until one
-    is collision-free; if none is, the first. The pool is small (each run's best and the last
-    run's best NUM_CANDIDATES), and every distinct member is checked before a colliding plan is
-    returned: an earlier run's collision-free best can rank behind colliding ones. Returns
-    (plan, Verification, index into pool)."""
+    """The plan a solve returns from its candidates `pool` (leading axis k): of the distinct
+    ones, the shortest cycle time among those the exact checker finds collision-free and on
+    every task point (within checker.POSITION_TOLERANCE), ties in the search's order (E, or
+    constraint domination with "deb"); if none is both, the fastest collision-free one; if
+    none is collision-free, the first in the search's order. The surface's weights rank plans
+    during the search; once the exact check says which are feasible, the cycle time is what a
+    user asked for, and E can rank a slower plan first (w2 Flat outweighs w1 tc by ~350x in
+    the shipped weights, so a trace of surface height decides). The pool is small (each run's
+    best NUM_CANDIDATES); candidates are checked in order of cycle time
+    until the first feasible one, so no faster candidate is left unchecked.
+    Returns (plan, Verification, index into pool)."""
     energies, violations = (np.asarray(x) for x in _pool_terms(problem, pool, config))
     keys = np.asarray(ga.order_key(jnp.asarray(energies), jnp.asarray(violations), config))
     order = np.argsort(keys, kind="stable")
     order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
-    chosen = None
-    for i in order:
+    times = np.asarray(_pool_cycle_times(problem, pool, config.encoding))[order]
+    times = np.where(np.isfinite(times), times, np.inf)
+    first_free = None
+    for i in order[np.argsort(times, kind="stable")]:
         plan = chrom_lib.decode(problem, ga.take(pool, i), config.encoding)
         check = verify(scene, plan)
-        if chosen is None or (check.collision_free and not chosen[1].collision_free):
-            chosen = (plan, check, i)
-        if check.collision_free:
-            break
-    return chosen
+        if not check.collision_free:
+            continue
+        if not missed_tasks(scene, plan, check):
+            return plan, check, i
+        first_free = first_free or (plan, check, i)
+    if first_free is not None:
+        return first_free
+    plan = chrom_lib.decode(problem, ga.take(pool, order[0]), config.encoding)
+    return plan, verify(scene, plan), order[0]
 
 
 def memetic_info(s: Settings) -> dict:

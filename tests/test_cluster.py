@@ -201,3 +201,49 @@ def test_pruned_detours_only_lose_on_slow_colliding_legs(configs):
     assert (np.asarray(which)[tried] > 0).all() and tried.sum(axis=(1, 2)).max() <= 20
     everything, _ = edges(problem, configs_, offsets, 4, price, 144)
     np.testing.assert_allclose(np.asarray(everything), full, rtol=1e-6)
+
+
+def test_screened_tours_are_every_order_up_to_seven_points_and_neighbours_above():
+    """M <= 7: every order of positions 1..M-1, the tour itself first, position 0 kept; M = 9:
+    the tour, its 2-opt and or-opt neighbours, each a permutation, all distinct."""
+    for m in (3, 4, 7):
+        tour = jnp.asarray(np.random.default_rng(m).permutation(m), jnp.int32)
+        rows = np.asarray(cluster.screened_tours(tour))
+        assert len(rows) == len(list(itertools.permutations(range(m - 1))))
+        assert (rows[0] == np.asarray(tour)).all() and (rows[:, 0] == int(tour[0])).all()
+        assert len({tuple(r) for r in rows}) == len(rows)
+    tour = jnp.asarray([4, 0, 7, 2, 8, 1, 3, 6, 5], jnp.int32)
+    rows = np.asarray(cluster.screened_tours(tour))
+    assert (rows[0] == np.asarray(tour)).all() and len({tuple(r) for r in rows}) == len(rows)
+    assert all(sorted(r) == list(range(9)) for r in rows.tolist())
+    t = np.asarray(tour).tolist()
+    swapped = t[:3] + t[3:6][::-1] + t[6:]  # a 2-opt move
+    moved = [t[0], t[5], *t[1:5], *t[6:]]  # position 5 moved to position 1: or-opt
+    assert swapped in rows.tolist() and moved in rows.tolist()
+
+
+def test_screen_costs_every_tour_as_seed_plan_does(configs):
+    """The screen's shared pair edges and min-plus product give, for every screened tour, the
+    cost seed_plan's own DP finds on that tour with the same key and candidates; and
+    cycle_cost is cycle_dp's total."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    chrom = repair(problem, random_chromosome(jax.random.key(5), problem, 2, "keyed"), "keyed")
+    key = jax.random.key(9)
+    tours, costs = cluster.screen_tours_jit(key, problem, chrom)
+    assert tours.shape == (6, 4)
+    plan = jax.jit(cluster.seed_plan, static_argnums=(3, 4, 5))
+    for t, c in zip(np.asarray(tours), np.asarray(costs), strict=True):
+        _, want = plan(
+            key,
+            problem,
+            chrom._replace(tour=jnp.asarray(t)),
+            cluster.SCREEN_CANDIDATES,
+            cluster.SCREEN_MOTION_SAMPLES,
+            cluster.SCREEN_DETOURS,
+        )
+        assert abs(float(c) - float(want)) <= 1e-5 * float(want)
+    rng = np.random.default_rng(0)
+    node, edge = rng.random((5, 6)), rng.random((5, 6, 6))
+    _, total = cluster.cycle_dp(jnp.asarray(node), jnp.asarray(edge))
+    assert abs(float(cluster.cycle_cost(jnp.asarray(node), jnp.asarray(edge))) - total) < 1e-6

@@ -57,8 +57,8 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
     assert "every task point has collision-free configurations" in err
     doc = json.loads((out / "result.json").read_text())
     assert doc["collision_free"] is False
-    # 2 runs of 10 generations, then the retry (solve.RETRY_MOTION_FACTOR): 10 more
-    assert doc["generations"] == 30
+    # 3 runs of 10 generations, then the retry (solve.RETRY_MOTION_FACTOR): 10 more
+    assert doc["generations"] == 40
     assert collides(load_scene(scene_file), doc)  # independently: it does collide
     assert not (out / "trajectory.csv").exists()
     target = tmp_path / "traj.csv"

@@ -1,0 +1,87 @@
+"""`solve.choose`, the plan a solve returns from its candidates, against an oracle that shares
+none of its code: shapely for collisions, NumPy for the cycle time (eq. 6-7) and the tip
+positions, brute force over the pool."""
+
+from __future__ import annotations
+
+import importlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from collision_oracle import arm_points, collides
+
+from jaxbump import ga, load_scene
+from jaxbump.checker import POSITION_TOLERANCE
+from jaxbump.chromosome import decode
+from jaxbump.problem import make_problem
+
+solve_mod = importlib.import_module("jaxbump.solve")
+
+
+def _oracle(scene, plan):
+    """(collision-free, on every task point, cycle time) of a Plan, in NumPy and shapely."""
+    tour = np.asarray(plan.tour)
+    task = np.asarray(plan.task_configs, float)
+    inter = np.asarray(plan.intermediate_configs, float)
+    result = {"task_configs": task, "intermediate_configs": inter}
+    seq = np.concatenate([task[:, None, :], inter], axis=1).reshape(-1, task.shape[-1])
+    delta = np.roll(seq, -1, axis=0) - seq
+    if scene.continuous:
+        delta = (delta + np.pi) % (2 * np.pi) - np.pi
+    time = float(np.sum(np.max(np.abs(delta) / scene.joint_velocity, axis=-1)))
+    tips = arm_points(scene, task)[:, -1]
+    miss = np.linalg.norm(tips - scene.tasks[tour], axis=-1)
+    on = bool(np.all(miss <= POSITION_TOLERANCE * scene.size))
+    return not collides(scene, result, 1e-2), on, time
+
+
+@pytest.fixture(scope="module")
+def pool_and_scene(configs):
+    """Scene II and 48 random repaired chromosomes, the first 8 moved off their task points."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    config = ga.GAConfig(population=48, num_intermediate=scene.intermediate, motion_samples=4)
+    pool = jax.jit(lambda k: ga.init(k, problem, config).population)(jax.random.key(0))
+    pool = pool._replace(task=pool.task.at[:8].add(0.4))
+    return scene, problem, config, pool
+
+
+def test_choose_returns_the_fastest_collision_free_candidate_on_the_task_points(pool_and_scene):
+    scene, problem, config, pool = pool_and_scene
+    facts = [_oracle(scene, decode(problem, ga.take(pool, i), "keyed")) for i in range(48)]
+    fastest = min((t, i) for i, (free, on, t) in enumerate(facts) if free and on)[1]
+    # and one that stands still in the fastest feasible candidate's first pose: collision-free,
+    # cycle time 0, on one task point only
+    still = ga.take(pool, fastest)
+    still = still._replace(
+        task=jnp.broadcast_to(still.task[still.tour[0]], still.task.shape),
+        inter=jnp.zeros_like(still.inter),
+    )
+    pool = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), pool, still)
+    facts.append(_oracle(scene, decode(problem, still, "keyed")))
+    feasible = [t for free, on, t in facts if free and on]
+    # the pool must hold what the rule decides between, or the test proves nothing: feasible
+    # candidates, and faster ones that collide or miss a task point
+    assert len(feasible) >= 2, "too few feasible candidates: pick another key"
+    assert any(not free for free, _, t in facts if t < min(feasible))
+    assert any(free and not on for free, on, t in facts if t < min(feasible))
+    plan, check, index = solve_mod.choose(scene, problem, config, pool)
+    assert check.collision_free
+    free, on, time = facts[int(index)]
+    assert free and on
+    assert time == pytest.approx(min(feasible), rel=1e-5)
+
+
+def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(pool_and_scene):
+    scene, problem, config, pool = pool_and_scene
+    plans = [decode(problem, ga.take(pool, i), config.encoding) for i in range(48)]
+    colliding = np.array([i for i, p in enumerate(plans) if not _oracle(scene, p)[0]])
+    assert len(colliding) >= 2
+    sub = ga.take(pool, colliding)
+    energy, violation = ga.population_terms(problem, sub, config)
+    first = int(np.argmin(np.asarray(ga.order_key(energy, violation, config))))
+    _, check, index = solve_mod.choose(scene, problem, config, sub)
+    assert not check.collision_free
+    assert int(index) == first
