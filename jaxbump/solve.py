@@ -3,8 +3,9 @@
 Run k + 1 starts from a random population whose first `seeding_fraction` share is taken from
 run k's best (the best-ever chromosome, then the best of its final population). When all runs
 are done, the best distinct candidates (every run's best-ever and the best of its final
-population) are checked by the exact checker, and the fastest one that is collision-free and on every
-task point is returned (`choose`); if none is collision-free, the lowest-E one, reported as such.
+population) are checked by the exact checker, and the fastest one that is collision-free and
+on every task point is returned (`choose`); if none is collision-free, the lowest-E one,
+reported as such.
 """
 
 from __future__ import annotations
