@@ -344,6 +344,20 @@ def cycle_cost(node, edge):
     return jnp.min(paths + edge[m - 1].T)
 
 
+def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, detours: int):
+    """What `seed_plan` and `screen_tours` give the cycle DP, from one key: the candidates
+    (T, num, n) (`own` (T, n) in slot 0, num - 1 coherent ones for `targets` (T, 2)), their
+    node violations, `detours` (D, r, n) sampled offsets of r intermediates (detour 0 the
+    direct move), the violation price and the pruning's `keep`."""
+    key_q, key_d = jax.random.split(key)
+    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
+    configs, node = _with_own(problem, own, targets, coherent, miss)
+    shape = (detours, r, own.shape[-1])
+    offsets = DETOUR_SIGMA * jax.random.normal(key_d, shape, configs.dtype)
+    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    return configs, node, offsets.at[0].set(0.0), price, max(1, num * num // DETOUR_PRUNE)
+
+
 def seed_plan(
     key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
 ):
@@ -352,16 +366,10 @@ def seed_plan(
     with `detours` sampled detours (`detour_edges`, the direct move among them, tried on the
     fastest 1 / DETOUR_PRUNE of each layer's colliding legs). Returns
     (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
-    key_q, key_d = jax.random.split(key)
-    m, n = chrom.task.shape
-    r = chrom.inter.shape[1]
-    targets = problem.tasks[chrom.tour]
-    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
-    configs, node = _with_own(problem, chrom.task[chrom.tour], targets, coherent, miss)
-    offsets_d = DETOUR_SIGMA * jax.random.normal(key_d, (detours, r, n), configs.dtype)
-    offsets_d = offsets_d.at[0].set(0.0)
-    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
-    keep = max(1, num * num // DETOUR_PRUNE)
+    m, r = chrom.inter.shape[:2]
+    configs, node, offsets_d, price, keep = _dp_inputs(
+        key, problem, chrom.task[chrom.tour], problem.tasks[chrom.tour], r, num, detours
+    )
     edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price, keep)
     choice, cost = cycle_dp(price * node, edge)
     task = configs[jnp.arange(m), choice]
@@ -422,18 +430,12 @@ def screen_tours(key, problem: Problem, chrom: Chromosome):
     and SCREEN_DETOURS sampled detours per leg (pruned as in `seed_plan`). The legs are costed
     once per ordered pair of tasks, M (M - 1) layers of C^2 (what costing the M legs of M - 1
     tours would take), and every tour's cost is then a min-plus product over its legs."""
-    m, n = chrom.task.shape
-    r = chrom.inter.shape[1]
-    c = SCREEN_CANDIDATES
+    (m, r), c = chrom.inter.shape[:2], SCREEN_CANDIDATES
     tours = screened_tours(chrom.tour)
-    key_q, key_d = jax.random.split(key)
-    coherent, miss = coherent_candidates(key_q, problem, problem.tasks, c - 1)
-    configs, node = _with_own(problem, chrom.task, problem.tasks, coherent, miss)
-    offsets = DETOUR_SIGMA * jax.random.normal(key_d, (SCREEN_DETOURS, r, n), configs.dtype)
-    offsets = offsets.at[0].set(0.0)
-    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    configs, node, offsets, price, keep = _dp_inputs(
+        key, problem, chrom.task, problem.tasks, r, c, SCREEN_DETOURS
+    )  # in task order: the same candidates and detours as seed_plan's on any tour
     src, dst = np.nonzero(~np.eye(m, dtype=bool))
-    keep = max(1, c * c // DETOUR_PRUNE)
     pair, _ = layer_edges(
         problem, configs[src], configs[dst], offsets, SCREEN_MOTION_SAMPLES, price, keep
     )

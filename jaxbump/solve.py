@@ -334,7 +334,7 @@ def solve(
         key, key_retry = jax.random.split(key)
         denser = RETRY_MOTION_FACTOR * max(config.motion_samples, 8)
         retry = config._replace(motion_samples=min(MAX_MOTION_SAMPLES, denser))
-        energies, violations = _pool_terms(problem, pool, config)
+        energies, violations, _ = _pool_terms(problem, pool, config)
         best_first = jnp.argsort(ga.order_key(energies, violations, config))
         k = min(max(num_seeds, 1), pool.tour.shape[0])
         state, _ = ga.run(
@@ -411,15 +411,13 @@ def _with_cluster_seed(key, problem, state, num):
     return seeds, planned.tour
 
 
-_pool_terms = jax.jit(jax.vmap(ga.search_terms, in_axes=(None, 0, None)), static_argnums=2)
+def _terms_and_time(problem, chrom: ga.Chromosome, config: ga.GAConfig):
+    """(search E, violation, eq. 7 cycle time) of one chromosome (one decode once jitted)."""
+    plan = chrom_lib.decode(problem, chrom, config.encoding)
+    return *ga.search_terms(problem, chrom, config), objective.cycle_time(problem, plan)
 
 
-def _cycle_time(problem, chrom: ga.Chromosome, encoding: str):
-    """Eq. 7 cycle time of one chromosome."""
-    return objective.terms(problem, chrom_lib.decode(problem, chrom, encoding)).cycle_time
-
-
-_pool_cycle_times = jax.jit(jax.vmap(_cycle_time, in_axes=(None, 0, None)), static_argnums=2)
+_pool_terms = jax.jit(jax.vmap(_terms_and_time, in_axes=(None, 0, None)), static_argnums=2)
 
 
 def start_tours(scene: Scene, s: Settings):
@@ -447,26 +445,22 @@ def choose(scene: Scene, problem, config: ga.GAConfig, pool: ga.Chromosome):
     best NUM_CANDIDATES); candidates are checked in order of cycle time
     until the first feasible one, so no faster candidate is left unchecked.
     Returns (plan, Verification, index into pool)."""
-    energies, violations = (np.asarray(x) for x in _pool_terms(problem, pool, config))
+    energies, violations, times = (np.asarray(x) for x in _pool_terms(problem, pool, config))
     keys = np.asarray(ga.order_key(jnp.asarray(energies), jnp.asarray(violations), config))
     order = np.argsort(keys, kind="stable")
     order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
-    times = np.asarray(_pool_cycle_times(problem, pool, config.encoding))[order]
-    times = np.where(np.isfinite(times), times, np.inf)
-    first_free = None
+    times = np.where(np.isfinite(times[order]), times[order], np.inf)
+    checked, first_free = {}, None
     for i in order[np.argsort(times, kind="stable")]:
         plan = chrom_lib.decode(problem, ga.take(pool, i), config.encoding)
-        check = verify(scene, plan)
-        if not check.collision_free:
+        checked[i] = (plan, verify(scene, plan), i)
+        if not checked[i][1].collision_free:
             continue
-        if not missed_tasks(scene, plan, check):
-            return plan, check, i
-        first_free = first_free or (plan, check, i)
-    if first_free is not None:
-        return first_free
-    plan = chrom_lib.decode(problem, ga.take(pool, order[0]), config.encoding)
-    return plan, verify(scene, plan), order[0]
+        if not missed_tasks(scene, plan, checked[i][1]):
+            return checked[i]
+        first_free = first_free or checked[i]
+    return first_free or checked[order[0]]
 
 
 def memetic_info(s: Settings) -> dict:
