@@ -39,18 +39,21 @@ def _oracle(scene, plan):
 
 @pytest.fixture(scope="module")
 def pool_and_scene(configs):
-    """Scene II and 48 random repaired chromosomes, the first 8 moved off their task points."""
+    """Scene II, 48 random repaired chromosomes (the first 8 moved off their task points), and
+    the oracle's facts of each."""
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     config = ga.GAConfig(population=48, num_intermediate=scene.intermediate, motion_samples=4)
     pool = jax.jit(lambda k: ga.init(k, problem, config).population)(jax.random.key(0))
     pool = pool._replace(task=pool.task.at[:8].add(0.4))
-    return scene, problem, config, pool
+    plans = jax.jit(jax.vmap(lambda c: decode(problem, c, "keyed")))(pool)
+    facts = [_oracle(scene, ga.take(plans, i)) for i in range(48)]
+    return scene, problem, config, pool, facts
 
 
 def test_choose_returns_the_fastest_collision_free_candidate_on_the_task_points(pool_and_scene):
-    scene, problem, config, pool = pool_and_scene
-    facts = [_oracle(scene, decode(problem, ga.take(pool, i), "keyed")) for i in range(48)]
+    scene, problem, config, pool, facts = pool_and_scene
+    facts = list(facts)
     fastest = min((t, i) for i, (free, on, t) in enumerate(facts) if free and on)[1]
     # and one that stands still in the fastest feasible candidate's first pose: collision-free,
     # cycle time 0, on one task point only
@@ -75,12 +78,11 @@ def test_choose_returns_the_fastest_collision_free_candidate_on_the_task_points(
 
 
 def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(pool_and_scene):
-    scene, problem, config, pool = pool_and_scene
-    plans = [decode(problem, ga.take(pool, i), config.encoding) for i in range(48)]
-    colliding = np.array([i for i, p in enumerate(plans) if not _oracle(scene, p)[0]])
+    scene, problem, config, pool, facts = pool_and_scene
+    colliding = np.array([i for i, (free, _, _) in enumerate(facts) if not free])
     assert len(colliding) >= 2
     sub = ga.take(pool, colliding)
-    energy, violation = ga.population_terms(problem, sub, config)
+    energy, violation = jax.jit(ga.population_terms, static_argnums=2)(problem, sub, config)
     first = int(np.argmin(np.asarray(ga.order_key(energy, violation, config))))
     _, check, index = solve_mod.choose(scene, problem, config, sub)
     assert not check.collision_free

@@ -77,7 +77,7 @@ def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(confi
         two_opt=0,
         constraint=constraint,
     )
-    state = ga.init(jax.random.key(0), problem, config)
+    state = jax.jit(ga.init, static_argnums=2)(jax.random.key(0), problem, config)
     energy = jnp.linspace(0.01, 0.02, 16).at[3].set(100.0)
     violation = jnp.full(16, 0.5).at[3].set(0.0)
     state = state._replace(
