@@ -46,6 +46,7 @@ PRESETS = {
         "violation_price": 0.0,
         "euclidean_start": False,
         "cluster_seed": 0,
+        "polish": 0,
     },
     "default": {
         "encoding": "keyed",
@@ -65,6 +66,7 @@ PRESETS = {
         "violation_price": 300.0,
         "euclidean_start": False,
         "cluster_seed": 128,
+        "polish": 16,
     },
 }
 

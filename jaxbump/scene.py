@@ -223,6 +223,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "violation_price": (number(0.0, 1e9), None),
         "euclidean_start": (boolean, None),
         "cluster_seed": (integer(0, 4096), None),
+        "polish": (integer(0, 4096), None),
         # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),

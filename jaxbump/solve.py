@@ -94,6 +94,7 @@ class Settings(NamedTuple):
     violation_price: float
     euclidean_start: bool
     cluster_seed: int
+    polish: int
     variant: str
     refine_every: int
     refine_top: int
@@ -143,6 +144,19 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
         refine_top=s.refine_top,
         refine_steps=s.refine_steps,
     )
+
+
+# The polish before the choice ([ga] polish = K candidates): POLISH_STEPS Adam steps of the
+# gradient refinement (gradient.refine) at POLISH_LEARNING_RATE (rad, decayed to a tenth).
+# Measured on Scene II's ten default plans (session 10): 100 steps at 0.01 took them 4.2% down
+# (median), 300 at 0.03 6.9%, 1000 at 0.003 7.3%.
+POLISH_STEPS = 300
+POLISH_LEARNING_RATE = 0.03
+# The candidates the polish takes first: search violation at most this (10 x ga's
+# FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe).
+POLISH_VIOLATION = 1e-3
+# Polish every run's candidates before the cluster seed re-plans its best, too.
+POLISH_BETWEEN_RUNS = True
 
 
 # Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
@@ -319,6 +333,9 @@ def solve(
         candidates.append(ga.top_individuals(state, NUM_CANDIDATES))
         if _cluster_seeding(s, tour) and run + 1 < s.runs:
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
+            if s.polish and POLISH_BETWEEN_RUNS:
+                candidates[-1], best = _polished_best(problem, config, candidates[-1], s.polish)
+                state = state._replace(best=best)
             seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
             run_params = fixed_params
         elif num_seeds > 0 and run + 1 < s.runs:
@@ -326,6 +343,8 @@ def solve(
     if bar is not None:
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
+    if s.polish:
+        pool = polish(problem, config, pool, s.polish)
     plan, check, index = choose(scene, problem, config, pool)
     runs_done = s.runs
     if not check.collision_free and RETRY_MOTION_FACTOR and s.preset != "paper":
@@ -409,6 +428,45 @@ def _with_cluster_seed(key, problem, state, num):
     on_it = state.best._replace(tour=planned.tour)
     seeds = jax.tree_util.tree_map(lambda *x: jnp.stack(x), planned, on_it)
     return seeds, planned.tour
+
+
+def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int):
+    """`pool` followed by k of its candidates refined by gradient for their tours
+    (gradient.refine: POLISH_STEPS Adam steps on the smooth surrogate of the search energy,
+    tips kept on their points, the best iterate by the true search energy). The k are the
+    fastest distinct ones (eq. 7 cycle time) among those the search finds collision-free
+    (violation <= POLISH_VIOLATION), then the fastest of the rest: the choice is by cycle time,
+    and E can rank a slower plan first (see `choose`). `choose` then checks the polished ones
+    exactly like any other candidate, so a polished plan that collides is never returned. One
+    compiled call, k chromosomes vmapped (k is static: fewer distinct candidates repeat)."""
+    from jaxbump.gradient import RefineConfig, refine
+
+    energies, violations, times = (np.asarray(x) for x in _pool_terms(problem, pool, config))
+    ok = np.isfinite(energies) & np.isfinite(times)
+    if not ok.any():
+        return pool
+    order = np.lexsort((times, violations > POLISH_VIOLATION))
+    order = order[ok[order]]
+    order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
+    chosen = np.resize(order[:k], k)
+    rconfig = RefineConfig(
+        steps=POLISH_STEPS,
+        learning_rate=POLISH_LEARNING_RATE,
+        encoding=config.encoding,
+        motion_samples=config.motion_samples,
+        violation_price=config.violation_price,
+    )
+    refined = refine(problem, ga.take(pool, jnp.asarray(chosen)), rconfig).chromosome
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), pool, refined)
+
+
+def _polished_best(problem, config: ga.GAConfig, top: ga.Chromosome, k: int):
+    """(top and k polished candidates, the best of them in the search's order): a run's
+    candidates polished before the cluster seed re-plans its best (`polish`)."""
+    pool = polish(problem, config, top, k)
+    energies, violations, _ = _pool_terms(problem, pool, config)
+    best = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
+    return pool, ga.take(pool, best)
 
 
 def _terms_and_time(problem, chrom: ga.Chromosome, config: ga.GAConfig):

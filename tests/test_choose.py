@@ -87,3 +87,46 @@ def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(poo
     _, check, index = solve_mod.choose(scene, problem, config, sub)
     assert not check.collision_free
     assert int(index) == first
+
+
+def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(
+    pool_and_scene, monkeypatch
+):
+    scene, problem, config, pool, facts = pool_and_scene
+    monkeypatch.setattr(solve_mod, "POLISH_STEPS", 25)
+    k = 4
+    # a duplicate of the fastest clear candidate: polished once, not twice
+    energy, violation = (
+        np.asarray(x) for x in jax.jit(ga.population_terms, static_argnums=2)(problem, pool, config)
+    )
+    times = np.array([t for _, _, t in facts])  # the oracle's (NumPy) cycle times
+    clear = violation <= solve_mod.POLISH_VIOLATION
+    assert clear.sum() > k and (~clear).any() and (times[~clear] < times[clear].max()).any()
+    expected = [int(i) for i in np.argsort(np.where(clear, times, np.inf))[:k]]
+    doubled = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[expected[0]][None]]), pool)
+    out = solve_mod.polish(problem, config, doubled, k)
+    size = doubled.tour.shape[0]
+    assert out.tour.shape[0] == size + k
+    for leaf, given in zip(out, doubled, strict=True):
+        np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
+    refined = ga.take(out, jnp.arange(size, size + k))
+    np.testing.assert_array_equal(np.asarray(refined.tour), np.asarray(pool.tour)[expected])
+    e_new, _ = jax.jit(ga.population_terms, static_argnums=2)(problem, refined, config)
+    # the refinement returns its best iterate by the true search energy, the start included
+    assert np.all(np.asarray(e_new) <= energy[expected] * (1 + 1e-6))
+    assert np.any(np.asarray(e_new) < energy[expected])
+    tips = np.asarray(jax.vmap(lambda c: decode(problem, c, "keyed").task_configs)(refined))
+    for chrom_tips, start in zip(arm_tips(scene, tips), expected, strict=True):
+        start_plan = decode(problem, ga.take(pool, start), "keyed")
+        start_miss = np.linalg.norm(
+            arm_tips(scene, np.asarray(start_plan.task_configs)[None])[0]
+            - scene.tasks[np.asarray(start_plan.tour)],
+            axis=-1,
+        ).max()
+        miss = np.linalg.norm(chrom_tips - scene.tasks[np.asarray(start_plan.tour)], axis=-1)
+        assert miss.max() <= max(start_miss, 5e-5 * scene.size) + 1e-6
+
+
+def arm_tips(scene, task_configs):
+    """(k, M, 2) tip positions of (k, M, n) configurations, by the oracle's kinematics."""
+    return np.stack([arm_points(scene, t)[:, -1] for t in task_configs])
