@@ -5,7 +5,11 @@ run k's best (the best-ever chromosome, then the best of its final population). 
 are done, the best distinct candidates (every run's best-ever and the best of its final
 population) are checked by the exact checker, and the fastest one that is collision-free and
 on every task point is returned (`choose`); if none is collision-free, the lowest-E one,
-reported as such.
+reported as such. With `[ga] cluster_seed` (the default) run k + 1 instead starts from a
+cluster seed on a fixed tour (`_with_cluster_seed`). With `[ga] polish = K` (the default 16)
+the K fastest distinct candidates are refined by gradient (`polish`) before the choice, and
+each run's before its cluster seed; the refined ones join the candidates, and the exact
+checker decides as for any other.
 """
 
 from __future__ import annotations
@@ -146,8 +150,9 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
     )
 
 
-# The polish before the choice ([ga] polish = K candidates): POLISH_STEPS Adam steps of the
-# gradient refinement (gradient.refine) at POLISH_LEARNING_RATE (rad, decayed to a tenth).
+# The polish before the choice ([ga] polish = K candidates): POLISH_STEPS Adam steps (at most
+# the GA's generations) of the gradient refinement (gradient.refine) at POLISH_LEARNING_RATE
+# (rad, decayed to a tenth).
 # Measured on Scene II's ten default plans (session 10): 100 steps at 0.01 took them 4.2% down
 # (median), 300 at 0.03 6.9%, 1000 at 0.003 7.3%.
 POLISH_STEPS = 300
@@ -334,7 +339,9 @@ def solve(
         if _cluster_seeding(s, tour) and run + 1 < s.runs:
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
             if s.polish and POLISH_BETWEEN_RUNS:
-                candidates[-1], best = _polished_best(problem, config, candidates[-1], s.polish)
+                candidates[-1], best = _polished_best(
+                    problem, config, candidates[-1], s.polish, _polish_steps(s)
+                )
                 state = state._replace(best=best)
             seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
             run_params = fixed_params
@@ -344,7 +351,7 @@ def solve(
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
     if s.polish:
-        pool = polish(problem, config, pool, s.polish)
+        pool = polish(problem, config, pool, s.polish, _polish_steps(s))
     plan, check, index = choose(scene, problem, config, pool)
     runs_done = s.runs
     if not check.collision_free and RETRY_MOTION_FACTOR and s.preset != "paper":
@@ -430,9 +437,15 @@ def _with_cluster_seed(key, problem, state, num):
     return seeds, planned.tour
 
 
-def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int):
+def _polish_steps(s: Settings) -> int:
+    """POLISH_STEPS, or the GA's `generations` when fewer: a short search gets a short polish
+    (a quick look at 10 generations should not wait for 300 steps of 16 refinements)."""
+    return min(POLISH_STEPS, s.generations)
+
+
+def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int, steps: int = POLISH_STEPS):
     """`pool` followed by k of its candidates refined by gradient for their tours
-    (gradient.refine: POLISH_STEPS Adam steps on the smooth surrogate of the search energy,
+    (gradient.refine: `steps` Adam steps on the smooth surrogate of the search energy,
     tips kept on their points, the best iterate by the true search energy). The k are the
     fastest distinct ones (eq. 7 cycle time) among those the search finds collision-free
     (violation <= POLISH_VIOLATION), then the fastest of the rest: the choice is by cycle time,
@@ -450,7 +463,7 @@ def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int):
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     chosen = np.resize(order[:k], k)
     rconfig = RefineConfig(
-        steps=POLISH_STEPS,
+        steps=steps,
         learning_rate=POLISH_LEARNING_RATE,
         encoding=config.encoding,
         motion_samples=config.motion_samples,
@@ -460,10 +473,10 @@ def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), pool, refined)
 
 
-def _polished_best(problem, config: ga.GAConfig, top: ga.Chromosome, k: int):
+def _polished_best(problem, config: ga.GAConfig, top: ga.Chromosome, k: int, steps: int):
     """(top and k polished candidates, the best of them in the search's order): a run's
     candidates polished before the cluster seed re-plans its best (`polish`)."""
-    pool = polish(problem, config, top, k)
+    pool = polish(problem, config, top, k, steps)
     energies, violations, _ = _pool_terms(problem, pool, config)
     best = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
     return pool, ga.take(pool, best)

@@ -89,11 +89,8 @@ def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(poo
     assert int(index) == first
 
 
-def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(
-    pool_and_scene, monkeypatch
-):
+def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(pool_and_scene):
     scene, problem, config, pool, facts = pool_and_scene
-    monkeypatch.setattr(solve_mod, "POLISH_STEPS", 25)
     k = 4
     # a duplicate of the fastest clear candidate: polished once, not twice
     energy, violation = (
@@ -104,7 +101,7 @@ def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(
     assert clear.sum() > k and (~clear).any() and (times[~clear] < times[clear].max()).any()
     expected = [int(i) for i in np.argsort(np.where(clear, times, np.inf))[:k]]
     doubled = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[expected[0]][None]]), pool)
-    out = solve_mod.polish(problem, config, doubled, k)
+    out = solve_mod.polish(problem, config, doubled, k, steps=25)
     size = doubled.tour.shape[0]
     assert out.tour.shape[0] == size + k
     for leaf, given in zip(out, doubled, strict=True):
