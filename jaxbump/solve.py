@@ -150,12 +150,13 @@ def config_of(scene: Scene, s: Settings) -> ga.GAConfig:
     )
 
 
-# The polish before the choice ([ga] polish = K candidates): POLISH_STEPS Adam steps (at most
-# the GA's generations) of the gradient refinement (gradient.refine) at POLISH_LEARNING_RATE
-# (rad, decayed to a tenth).
+# The polish before the choice ([ga] polish = K candidates): POLISH_STEPS Adam steps
+# (POLISH_SHORT_STEPS when the GA's generations are fewer) of the gradient refinement
+# (gradient.refine) at POLISH_LEARNING_RATE (rad, decayed to a tenth).
 # Measured on Scene II's ten default plans (session 10): 100 steps at 0.01 took them 4.2% down
 # (median), 300 at 0.03 6.9%, 1000 at 0.003 7.3%.
 POLISH_STEPS = 300
+POLISH_SHORT_STEPS = 20
 POLISH_LEARNING_RATE = 0.03
 # The candidates the polish takes first: search violation at most this (10 x ga's
 # FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe).
@@ -438,9 +439,10 @@ def _with_cluster_seed(key, problem, state, num):
 
 
 def _polish_steps(s: Settings) -> int:
-    """POLISH_STEPS, or the GA's `generations` when fewer: a short search gets a short polish
-    (a quick look at 10 generations should not wait for 300 steps of 16 refinements)."""
-    return min(POLISH_STEPS, s.generations)
+    """POLISH_STEPS, or POLISH_SHORT_STEPS when the GA runs fewer generations than that: a
+    short search gets a short polish (a quick look at 10 generations should not wait for 300
+    steps of 16 refinements). Two lengths, so two compiled programs at most per scene."""
+    return POLISH_STEPS if s.generations >= POLISH_STEPS else POLISH_SHORT_STEPS
 
 
 def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int, steps: int = POLISH_STEPS):
@@ -488,7 +490,22 @@ def _terms_and_time(problem, chrom: ga.Chromosome, config: ga.GAConfig):
     return *ga.search_terms(problem, chrom, config), objective.cycle_time(problem, plan)
 
 
-_pool_terms = jax.jit(jax.vmap(_terms_and_time, in_axes=(None, 0, None)), static_argnums=2)
+_terms_batch = jax.jit(jax.vmap(_terms_and_time, in_axes=(None, 0, None)), static_argnums=2)
+# Candidates evaluated per call of `_pool_terms`' one compiled program: pools of every size (a
+# run's 32, 48 with its polished ones, all runs' at the end) share it.
+TERMS_BATCH = 16
+
+
+def _pool_terms(problem, pool: ga.Chromosome, config: ga.GAConfig):
+    """(search E (k,), violation (k,), eq. 7 cycle time (k,)) of a pool of k candidates, in
+    batches of TERMS_BATCH (the last one padded with copies of the last candidate)."""
+    size = pool.tour.shape[0]
+    idx = np.minimum(np.arange(size + (-size % TERMS_BATCH)), size - 1)
+    parts = [
+        _terms_batch(problem, ga.take(pool, jnp.asarray(idx[i : i + TERMS_BATCH])), config)
+        for i in range(0, idx.size, TERMS_BATCH)
+    ]
+    return tuple(jnp.concatenate(x)[:size] for x in zip(*parts, strict=True))
 
 
 def start_tours(scene: Scene, s: Settings):
