@@ -454,7 +454,7 @@ def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int, steps: int
     and E can rank a slower plan first (see `choose`). `choose` then checks the polished ones
     exactly like any other candidate, so a polished plan that collides is never returned. One
     compiled call, k chromosomes vmapped (k is static: fewer distinct candidates repeat)."""
-    from jaxbump.gradient import RefineConfig, refine
+    from jaxbump.gradient import refine
 
     energies, violations, times = (np.asarray(x) for x in _pool_terms(problem, pool, config))
     ok = np.isfinite(energies) & np.isfinite(times)
@@ -464,13 +464,7 @@ def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int, steps: int
     order = order[ok[order]]
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     chosen = np.resize(order[:k], k)
-    rconfig = RefineConfig(
-        steps=steps,
-        learning_rate=POLISH_LEARNING_RATE,
-        encoding=config.encoding,
-        motion_samples=config.motion_samples,
-        violation_price=config.violation_price,
-    )
+    rconfig = ga.refine_config(config)._replace(steps=steps, learning_rate=POLISH_LEARNING_RATE)
     refined = refine(problem, ga.take(pool, jnp.asarray(chosen)), rconfig).chromosome
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), pool, refined)
 
@@ -586,14 +580,10 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
     """The ga+refine variant: refine the chosen chromosome; keep the refined plan only if the
     exact checker finds it collision-free (when the unrefined one was) and its eq. 9 E is not
     higher. Returns (plan, check, what happened)."""
-    from jaxbump.gradient import RefineConfig, refine
+    from jaxbump.gradient import refine
 
-    rconfig = RefineConfig(
-        steps=FINAL_REFINE_STEPS,
-        optimizer=s.refine_optimizer,
-        encoding=config.encoding,
-        motion_samples=config.motion_samples,
-        violation_price=config.violation_price,
+    rconfig = ga.refine_config(config)._replace(
+        steps=FINAL_REFINE_STEPS, optimizer=s.refine_optimizer
     )
     out = refine(problem, jax.tree_util.tree_map(lambda x: x[None], chrom), rconfig)
     new_plan = chrom_lib.decode(problem, ga.take(out.chromosome, 0), config.encoding)
