@@ -42,6 +42,9 @@ from jaxbump.chromosome import Chromosome
 from jaxbump.problem import Plan, Problem
 
 OPTIMIZERS = ("adam", "lbfgs")
+# The key the motion jitter's shifts come from (folded with the step): a refinement stays a
+# deterministic function of its inputs.
+JITTER_SEED = 17
 # Unit square: a refined iterate whose tips are all this close to their points (half of the
 # 1e-4 of the workspace size that README promises for ga+refine) may replace the GA's plan.
 MISS_TOLERANCE = 5e-5
@@ -60,6 +63,14 @@ class RefineConfig(NamedTuple):
     motion_samples: as ga.GAConfig: the Flat of this many configurations inside every move
                     is part of the energy refined.
     violation_price: as ga.GAConfig: Flat weighs objective.flat_weight(weights, this).
+    motion_jitter:  the loss's motion samples sit at fractions shifted by a fresh uniform per
+                    move every step (objective.motion_flatness's `shift`), so over its steps
+                    the descent sees every part of every move; the true energy that picks the
+                    best iterate keeps the search's fixed samples. Without it a descent towards
+                    an obstacle can park a link between two fixed samples: polished Scene III
+                    plans (session 11) went 0.003-0.026 world units into an obstacle there,
+                    seen only by the exact checker. Adam only: L-BFGS's curvature pairs and
+                    line search need one loss across steps.
     """
 
     steps: int = 100
@@ -70,6 +81,7 @@ class RefineConfig(NamedTuple):
     encoding: str = "keyed"
     motion_samples: int = 16
     violation_price: float = 0.0
+    motion_jitter: bool = True
 
 
 class Refined(NamedTuple):
@@ -135,9 +147,12 @@ def project(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
     return chrom_lib.with_flat_angles(chrom, genes)
 
 
-def surrogate_energy(problem: Problem, chrom: Chromosome, temperature, config: RefineConfig):
+def surrogate_energy(
+    problem: Problem, chrom: Chromosome, temperature, config: RefineConfig, shift=None
+):
     """The smooth loss: E of eq. 9 with the surrogate tc, plus w2 times the Flat of the moves
-    when config.motion_samples > 0, on the snapped chromosome."""
+    when config.motion_samples > 0 (at fractions shifted by `shift`, objective.motion_flatness),
+    on the snapped chromosome."""
     plan = chrom_lib.decode(problem, snap(problem, chrom, config.encoding), config.encoding)
     w = problem.weights
     w_flat = objective.flat_weight(w, config.violation_price)
@@ -148,7 +163,8 @@ def surrogate_energy(problem: Problem, chrom: Chromosome, temperature, config: R
         + w[2] * objective.position_error(problem, plan)
     )
     if config.motion_samples:
-        e = e + w_flat * objective.motion_flatness(problem, plan, config.motion_samples)
+        motion = objective.motion_flatness(problem, plan, config.motion_samples, shift)
+        e = e + w_flat * motion
     return e
 
 
@@ -189,16 +205,22 @@ def refine_one(problem: Problem, chrom: Chromosome, config: RefineConfig) -> Ref
     t0, t1 = config.temperature
     steps = config.steps
 
-    def loss(params, temperature):
+    moves = chrom.task.shape[0] * (chrom.inter.shape[1] + 1)
+
+    def loss(params, temperature, shift):
         task, inter = params
         return surrogate_energy(
-            problem, chrom._replace(task=task, inter=inter), temperature, config
+            problem, chrom._replace(task=task, inter=inter), temperature, config, shift
         )
 
     def body(carry, i):
         params, opt_state, best, best_e = carry
         temperature = t0 * (t1 / t0) ** (i / max(steps - 1, 1))
-        value, grads = jax.value_and_grad(loss)(params, temperature)
+        shift = None
+        if config.motion_jitter and config.optimizer == "adam":
+            key = jax.random.fold_in(jax.random.key(JITTER_SEED), i.astype(jnp.int32))
+            shift = jax.random.uniform(key, (moves,), params[0].dtype)
+        value, grads = jax.value_and_grad(loss)(params, temperature, shift)
         grads = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grads)
         updates, opt_state = opt.update(
             grads,
@@ -206,7 +228,7 @@ def refine_one(problem: Problem, chrom: Chromosome, config: RefineConfig) -> Ref
             params,
             value=value,
             grad=grads,
-            value_fn=partial(loss, temperature=temperature),
+            value_fn=partial(loss, temperature=temperature, shift=shift),
         )
         previous = params
         params = optax.apply_updates(params, updates)

@@ -120,18 +120,27 @@ def flat_weight(weights, violation_price: float) -> jax.Array:
     return jnp.maximum(weights[1], weights[0] * jnp.asarray(violation_price, weights.dtype))
 
 
-def motion_flatness(problem: Problem, plan: Plan, num_samples: int) -> jax.Array:
+def motion_flatness(problem: Problem, plan: Plan, num_samples: int, shift=None) -> jax.Array:
     """Flat summed over `num_samples` configurations inside every move (not in eq. 9).
 
     The paper's Flat sees only the M (1 + r) configurations; a link can sweep through an
     obstacle between two of them. The search adds this term (weighted like Flat) so that it also
     sees the moves; reported objectives stay eq. 9.
+
+    The samples sit at fractions k / (K + 1), k = 1..K, of every move. With `shift` (a traced
+    number in [0, 1), or (m,) one per move) they sit at (k - 1 + shift) / K instead: a
+    refinement that draws a new shift every step sees the whole move over its steps, so it
+    cannot park a link between two fixed samples (gradient.refine_one).
     """
     if num_samples == 0:
         return jnp.zeros((), problem.control.dtype)
     configs = configuration_sequence(plan)
     delta = move_deltas(configs, problem.continuous)
-    frac = (jnp.arange(1, num_samples + 1, dtype=configs.dtype) / (num_samples + 1))[:, None, None]
+    k = jnp.arange(num_samples, dtype=configs.dtype)[:, None, None]
+    if shift is None:
+        frac = (k + 1) / (num_samples + 1)
+    else:
+        frac = (k + jnp.reshape(shift, (1, -1, 1)).astype(configs.dtype)) / num_samples
     inner = configs[None] + frac * delta[None]  # (m, K, n)
     return jnp.sum(config_flatness(problem, inner))
 

@@ -176,3 +176,38 @@ def test_motion_flatness_sees_a_sweep_between_configurations():
     assert float(objective.flatness(problem, plan)) == 0.0
     assert float(objective.motion_flatness(problem, plan, 8)) > 0.01
     assert float(objective.motion_flatness(problem, plan, 0)) == 0.0
+
+
+def test_shifted_motion_samples_sit_where_the_shift_puts_them():
+    # objective.motion_flatness against an explicit loop over moves and samples: fixed samples
+    # at k / (K + 1), shifted ones at (k - 1 + shift) / K with one shift per move (the
+    # refinement's jitter), and a scalar shift is that shift on every move.
+    text = FREE.replace("joint_velocity = [0.5, 1.0]", "joint_velocity = 1.0\ncontinuous = true")
+    text += "\n[[obstacle]]\npolygon = [[1.2, -0.3], [1.8, -0.3], [1.8, 0.3], [1.2, 0.3]]\n"
+    problem = make_problem(parse_scene(text))
+    task = jnp.array([[0.6, 0.3], [2 * np.pi - 0.6, -0.2], [np.pi, 0.1]])
+    inter = jnp.array([[[0.1, 0.2]], [[6.0, 0.4]], [[2.0, -0.5]]])
+    plan = Plan(jnp.array([2, 0, 1], jnp.int32), task, inter)
+    seq = np.asarray(objective.configuration_sequence(plan))
+    delta = np.asarray(objective.move_deltas(jnp.asarray(seq), problem.continuous))
+    shifts = np.array([0.0, 0.9, 0.25, 0.5, 0.75, 0.1])
+
+    def loop(fracs_of_move):
+        total = 0.0
+        for i in range(seq.shape[0]):
+            for f in fracs_of_move(i):
+                q = jnp.asarray(seq[i] + f * delta[i])
+                total += float(objective.config_flatness(problem, q))
+        return total
+
+    k = 5
+    fixed = loop(lambda i: [j / (k + 1) for j in range(1, k + 1)])
+    shifted = loop(lambda i: [(j + shifts[i]) / k for j in range(k)])
+    assert shifted > 0.01 and fixed > 0.01  # both sweep through the block
+    np.testing.assert_allclose(float(objective.motion_flatness(problem, plan, k)), fixed, rtol=1e-5)
+    got = objective.motion_flatness(problem, plan, k, jnp.asarray(shifts, jnp.float32))
+    np.testing.assert_allclose(float(got), shifted, rtol=1e-5)
+    same = loop(lambda i: [(j + 0.3) / k for j in range(k)])
+    np.testing.assert_allclose(
+        float(objective.motion_flatness(problem, plan, k, 0.3)), same, rtol=1e-5
+    )
