@@ -2,6 +2,7 @@
 
     python benchmarks/quality.py [--seeds 0-9] [--presets paper,default] [--sets free2,clutter]
                                  [--set KEY=VALUE ...] [--out docs/quality] [--schema-weights]
+                                 [--scenes NAME,...]  # only scenes whose names contain one
     python benchmarks/quality.py --long [--sets clutter] [--seeds 0-1] [--again]
                                         # long runs for the best known (where none is yet)
 
@@ -52,6 +53,11 @@ SCENES = {
     "clutter": [
         (201, dict(num_joints=3, num_tasks=6, num_obstacles=4)),
         (203, dict(num_joints=4, num_tasks=6, num_obstacles=4)),
+        # session 11 (issue 16): 3-5 joints, 7-10 task points (above 7 the seed screens 2-opt
+        # and or-opt neighbours, not every tour), capsule links on the 5-joint arm
+        (204, dict(num_joints=3, num_tasks=8, num_obstacles=5)),
+        (205, dict(num_joints=5, num_tasks=7, num_obstacles=4, link_width=0.3)),
+        (206, dict(num_joints=4, num_tasks=10, num_obstacles=4)),
     ],
     # The paper's scenes as shipped (configs/), best known in quality_best_known.json.
     "paper": [("scene1", {}), ("scene2", {}), ("scene3", {})],
@@ -88,6 +94,9 @@ def main():
     parser.add_argument("--presets", default="paper,default")
     parser.add_argument("--sets", default="free2,clutter")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--scenes", default="", help="only the scenes whose names contain one of these (a,b,...)"
+    )
     parser.add_argument("--out", default=str(HERE.parent / "docs" / "quality"))
     parser.add_argument("--long", action="store_true", help="long runs for the best known")
     parser.add_argument("--again", action="store_true", help="--long also where one is known")
@@ -114,6 +123,8 @@ def main():
                     line for line in text.splitlines() if not line.startswith("weights =")
                 )
             scene = parse_scene(text, source=kind)
+            if args.scenes and not any(part in scene.name for part in args.scenes.split(",")):
+                continue
             (out / "scenes" / f"{scene.name}.toml").write_text(text)
             if kind == "free2":
                 ref, how = oracle.two_link_optimum(scene).cycle_time, "exact"
@@ -234,9 +245,10 @@ def decoupled(scene, preset, seed, overrides, best) -> dict:
 
 
 def _lower(best, name, cycle_time, ok, source) -> bool:
-    if not ok or cycle_time >= best.get(name, {}).get("cycle_time", float("inf")):
+    value = round(float(cycle_time), 6)  # as stored: equal after rounding is not lower
+    if not ok or value >= best.get(name, {}).get("cycle_time", float("inf")):
         return False
-    best[name] = {"cycle_time": round(float(cycle_time), 6), "source": source}
+    best[name] = {"cycle_time": value, "source": source}
     return True
 
 

@@ -113,6 +113,7 @@ def cluttered_scene(
     *,
     num_obstacles: int = 4,
     intermediate: int = 2,
+    link_width: float = 0.0,
     name: str | None = None,
 ) -> str:
     """A random n-link scene among convex obstacles, as TOML text.
@@ -123,9 +124,13 @@ def cluttered_scene(
     and each has a collision-free configuration (found by sampling the proximal joints and
     solving the last two; the exact checker judges it), so every scene is feasible at its task
     points. Objective as the shipped scenes: weights [0.002, 0.698, 0.3], 16 link samples.
+    `link_width` > 0 gives capsule links of that width (the free configuration of each task
+    point is then checked with the capsules).
     """
     if num_joints < 2:
         raise ValueError("an arm needs at least 2 joints")
+    if not link_width >= 0.0:
+        raise ValueError(f"link_width must be >= 0, got {link_width}")
     rng = np.random.default_rng(seed)
     total = 8.0
     share = rng.uniform(0.7, 1.3, num_joints)
@@ -144,7 +149,8 @@ def cluttered_scene(
     name = name or f"clutter{num_joints}-m{num_tasks}-s{seed}"
     placeholders = [np.array([0.5, 0.0]), np.array([0.0, 0.5])]
     probe = parse_scene(
-        _scene_text(name, links, velocity, polys, placeholders, intermediate), source="generator"
+        _scene_text(name, links, velocity, polys, placeholders, intermediate, link_width),
+        source="generator",
     )
     points: list[np.ndarray] = []
     attempts = 0
@@ -160,7 +166,7 @@ def cluttered_scene(
             continue
         if _has_free_configuration(probe, p, rng):
             points.append(p)
-    return _scene_text(name, links, velocity, polys, points, intermediate)
+    return _scene_text(name, links, velocity, polys, points, intermediate, link_width)
 
 
 def cluttered(seed: int, num_joints: int, num_tasks: int, **kw) -> Scene:
@@ -169,7 +175,7 @@ def cluttered(seed: int, num_joints: int, num_tasks: int, **kw) -> Scene:
     return parse_scene(text, source=f"cluttered seed {seed}")
 
 
-def _scene_text(name, links, velocity, polys, points, intermediate) -> str:
+def _scene_text(name, links, velocity, polys, points, intermediate, link_width=0.0) -> str:
     lines = [
         f'name = "{name}"',
         "[workspace]",
@@ -180,6 +186,8 @@ def _scene_text(name, links, velocity, polys, points, intermediate) -> str:
         f"link_lengths = {_toml_list(links)}",
         f"joint_velocity = {_toml_list(velocity)}",
     ]
+    if link_width:
+        lines.append(f"link_width = {float(link_width)!r}")
     for poly in polys:
         verts = ", ".join(_toml_list(np.round(v, 3)) for v in poly)
         lines += ["[[obstacle]]", f"polygon = [{verts}]"]

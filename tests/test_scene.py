@@ -191,3 +191,32 @@ def test_collinear_vertices_and_obstacles_outside_are_accepted():
     np.testing.assert_array_equal(a, b)
     outside = "[[obstacle]]\npolygon = [[20.0, 20.0], [21.0, 20.0], [20.5, 21.0]]\n"
     assert not z_values(parse_scene(_DEGENERATE_BASE + outside, source="t")).any()
+
+
+def test_generated_cluttered_scene_with_capsule_links():
+    # generate.cluttered_scene(link_width=w): the scene carries the width, and every task point
+    # has a configuration whose capsules clear every obstacle (checked here by the exact
+    # checker on IK samples, independently of the generator's own search).
+    from jaxbump import generate
+    from jaxbump.checker import configuration_clearance
+
+    text = generate.cluttered_scene(7, num_joints=3, num_tasks=4, link_width=0.4)
+    scene = parse_scene(text, source="generated")
+    assert scene.link_width == 0.4 and scene.num_joints == 3 and scene.num_tasks == 4
+    assert "link_width" not in generate.cluttered_scene(7, num_joints=3, num_tasks=4)
+    rng = np.random.default_rng(0)
+    l1, l2 = scene.link_lengths[1], scene.link_lengths[2]
+    for point in scene.tasks:
+        theta0 = rng.uniform(0.0, 2 * np.pi, 4096)
+        start = scene.base + scene.link_lengths[0] * np.stack([np.cos(theta0), np.sin(theta0)], 1)
+        d = point - start
+        c = (np.sum(d * d, 1) - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+        ok = np.abs(c) <= 1
+        elbow = np.where(rng.random(4096) < 0.5, 1.0, -1.0) * np.arccos(np.clip(c, -1, 1))
+        shoulder = np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(
+            l2 * np.sin(elbow), l1 + l2 * np.cos(elbow)
+        )
+        configs = np.mod(np.stack([theta0, shoulder - theta0, elbow], 1)[ok], 2 * np.pi)
+        assert configuration_clearance(scene, configs).max() > 0
+    with pytest.raises(ValueError, match="link_width"):
+        generate.cluttered_scene(7, num_joints=3, num_tasks=4, link_width=-1.0)
