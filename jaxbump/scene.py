@@ -201,7 +201,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
     },
     "ga": {
         "population": (integer(2, 10_000_000), 300),
-        "generations": (integer(1, 10_000_000), 500),
+        "generations": (integer(1, 10_000_000), None),  # the preset's (jaxbump.ga.PRESETS)
         "stall_generations": (integer(1, 10_000_000), 100),
         "crossover_rate": (number(0.0, 1.0), 0.75),
         "mutation_rate": (number(0.0, 1.0), 0.035),
