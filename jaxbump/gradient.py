@@ -217,7 +217,7 @@ def refine_one(problem: Problem, chrom: Chromosome, config: RefineConfig) -> Ref
         params, opt_state, best, best_e = carry
         temperature = t0 * (t1 / t0) ** (i / max(steps - 1, 1))
         shift = None
-        if config.motion_jitter and config.optimizer == "adam":
+        if config.motion_jitter and config.motion_samples and config.optimizer == "adam":
             key = jax.random.fold_in(jax.random.key(JITTER_SEED), i.astype(jnp.int32))
             shift = jax.random.uniform(key, (moves,), params[0].dtype)
         value, grads = jax.value_and_grad(loss)(params, temperature, shift)

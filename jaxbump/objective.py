@@ -141,7 +141,7 @@ def motion_flatness(problem: Problem, plan: Plan, num_samples: int, shift=None) 
         frac = (k + 1) / (num_samples + 1)
     else:
         frac = (k + jnp.reshape(shift, (1, -1, 1)).astype(configs.dtype)) / num_samples
-    inner = configs[None] + frac * delta[None]  # (m, K, n)
+    inner = configs[None] + frac * delta[None]  # (K, m, n)
     return jnp.sum(config_flatness(problem, inner))
 
 
