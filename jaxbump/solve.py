@@ -161,8 +161,12 @@ POLISH_LEARNING_RATE = 0.03
 # The candidates the polish takes first: search violation at most this (10 x ga's
 # FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe).
 POLISH_VIOLATION = 1e-3
-# Polish every run's candidates before the cluster seed re-plans its best, too.
+# Polish every run's candidates before the cluster seed re-plans its best, too: the
+# POLISH_BETWEEN_RUNS_K fastest (at most [ga] polish). Measured (session 12, seeds 0-9, 300
+# generations): K = 4 against 16 took Scene II's median 4.455 -> 4.270 s and Scene III's
+# 6.030 -> 5.664 s, worst 4.763 -> 4.763 and 6.467 -> 6.378, for 5-9 s less a solve.
 POLISH_BETWEEN_RUNS = True
+POLISH_BETWEEN_RUNS_K = 4
 
 
 # Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
@@ -340,8 +344,9 @@ def solve(
         if _cluster_seeding(s, tour) and run + 1 < s.runs:
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
             if s.polish and POLISH_BETWEEN_RUNS:
+                k = min(s.polish, POLISH_BETWEEN_RUNS_K)
                 candidates[-1], best = _polished_best(
-                    problem, config, candidates[-1], s.polish, _polish_steps(s)
+                    problem, config, candidates[-1], k, _polish_steps(s)
                 )
                 state = state._replace(best=best)
             seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
