@@ -87,7 +87,7 @@ def bench(
 
     shape = jax.eval_shape(lambda: ga.init(key, problem, config))
     start = time.perf_counter()
-    init = ga.init_jit.lower(key, problem, config).compile()
+    init = ga.lower_init(key, problem, config).compile()
     chunk = ga.run_chunk.lower(
         shape,
         problem,
@@ -104,7 +104,7 @@ def bench(
     )
     compile_s = time.perf_counter() - start
 
-    state = jax.block_until_ready(init(key, problem))
+    state = jax.block_until_ready(init(key, problem, *ga.init_inputs(problem, config, None, None)))
     population_now = state.population
     jax.block_until_ready(evaluate(problem, population_now))  # warm
     eval_s = _median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)

@@ -395,8 +395,11 @@ def init(
     config: GAConfig,
     seeds: Chromosome | None = None,
     start_tour=None,
+    num_seeds=None,
 ) -> GAState:
-    """A random initial population; `seeds` (leading axis k <= P) replace the first k.
+    """A random initial population; `seeds` (leading axis k <= P) replace the first k (the
+    first `num_seeds` only, when given: a traced count, so that seeds padded to P rows serve
+    every k with one compiled program, see `init_jit`).
 
     With config.repair the task configurations are solved analytically from random proximal
     joints, so D starts near 0 (the analytic-IK initialization). `start_tour` (M,) int32,
@@ -415,9 +418,16 @@ def init(
         population = population._replace(tour=jnp.where(use, start, population.tour))
     if config.repair:
         population = chrom_lib.repair_population(problem, population, config.encoding)
-    if seeds is not None:
+    if seeds is not None and num_seeds is None:
         k = seeds.tour.shape[0]
         population = jax.tree_util.tree_map(lambda p, s: p.at[:k].set(s), population, seeds)
+    elif seeds is not None:
+        seeded = jnp.arange(config.population) < num_seeds
+        population = jax.tree_util.tree_map(
+            lambda p, s: jnp.where(seeded.reshape((-1,) + (1,) * (p.ndim - 1)), s, p),
+            population,
+            seeds,
+        )
     population = shard(population, config)
     energy, violation = _evaluate(problem, population, config)
     i = jnp.argmin(order_key(energy, violation, config))
@@ -694,7 +704,44 @@ run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termina
 
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
 
-init_jit = jax.jit(init, static_argnames=("config",))
+_init_program = jax.jit(init, static_argnames=("config",))
+
+
+def init_inputs(problem: Problem, config: GAConfig, seeds=None, start_tour=None):
+    """The traced inputs after (key, problem) of the compiled init: (seeds padded to P rows,
+    start tour, number of seeds). The same shapes with or without seeds (any k of them) and a
+    start tour (-1s when none), so one compiled init serves every run of a solve."""
+    p = config.population
+    if seeds is None:
+        shapes = jax.eval_shape(
+            lambda k: chrom_lib.random_chromosome(
+                k, problem, config.num_intermediate, config.encoding
+            ),
+            jax.random.key(0),
+        )
+        seeds, k = jax.tree_util.tree_map(lambda x: jnp.zeros((p, *x.shape), x.dtype), shapes), 0
+    else:
+        k = seeds.tour.shape[0]
+        if k > p:
+            raise ValueError(f"{k} seeds for a population of {p}")
+        seeds = jax.tree_util.tree_map(
+            lambda x: jnp.concatenate([x, jnp.zeros((p - k, *x.shape[1:]), x.dtype)]), seeds
+        )
+    if start_tour is None:
+        start_tour = jnp.full((problem.num_tasks,), -1, jnp.int32)
+    return seeds, jnp.asarray(start_tour, jnp.int32), jnp.int32(k)
+
+
+def init_jit(key, problem: Problem, config: GAConfig, seeds=None, start_tour=None) -> GAState:
+    """`init`, compiled once per config and problem shape (seeds and start tour are traced)."""
+    seeds, start_tour, k = init_inputs(problem, config, seeds, start_tour)
+    return _init_program(key, problem, config, seeds, start_tour, k)
+
+
+def lower_init(key, problem: Problem, config: GAConfig, seeds=None, start_tour=None):
+    """The lowered program `init_jit` runs (for its memory analysis, or a timed compile)."""
+    seeds, start_tour, k = init_inputs(problem, config, seeds, start_tour)
+    return _init_program.lower(key, problem, config, seeds, start_tour, k)
 
 
 class MemoryNeeded(RuntimeError):
@@ -709,7 +756,7 @@ def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=Non
     params = make_params()
     stats = []
     for lowered in (
-        init_jit.lower(jax.random.key(0), problem, config, None, start_tour),
+        lower_init(jax.random.key(0), problem, config, None, start_tour),
         run_chunk.lower(
             state, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
         ),

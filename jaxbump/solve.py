@@ -167,6 +167,9 @@ POLISH_VIOLATION = 1e-3
 # 6.030 -> 5.664 s, worst 4.763 -> 4.763 and 6.467 -> 6.378, for 5-9 s less a solve.
 POLISH_BETWEEN_RUNS = True
 POLISH_BETWEEN_RUNS_K = 4
+# The polish refines its K candidates POLISH_BATCH at a time (vmapped), so that one compiled
+# refinement serves both polishes (K = 4 and 16), whatever K: 7 s less compilation a scene.
+POLISH_BATCH = 4
 
 
 # Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
@@ -457,8 +460,9 @@ def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int, steps: int
     fastest distinct ones (eq. 7 cycle time) among those the search finds collision-free
     (violation <= POLISH_VIOLATION), then the fastest of the rest: the choice is by cycle time,
     and E can rank a slower plan first (see `choose`). `choose` then checks the polished ones
-    exactly like any other candidate, so a polished plan that collides is never returned. One
-    compiled call, k chromosomes vmapped (k is static: fewer distinct candidates repeat)."""
+    exactly like any other candidate, so a polished plan that collides is never returned.
+    Refined POLISH_BATCH at a time, vmapped (one compiled program whatever k; fewer distinct
+    candidates than k repeat)."""
     from jaxbump.gradient import refine
 
     energies, violations, times = (np.asarray(x) for x in _pool_terms(problem, pool, config))
@@ -468,10 +472,16 @@ def polish(problem, config: ga.GAConfig, pool: ga.Chromosome, k: int, steps: int
     order = np.lexsort((times, violations > POLISH_VIOLATION))
     order = order[ok[order]]
     order = order[_distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
-    chosen = np.resize(order[:k], k)
+    batches = -(-k // POLISH_BATCH)
+    chosen = np.resize(order[:k], batches * POLISH_BATCH)
     rconfig = ga.refine_config(config)._replace(steps=steps, learning_rate=POLISH_LEARNING_RATE)
-    refined = refine(problem, ga.take(pool, jnp.asarray(chosen)), rconfig).chromosome
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), pool, refined)
+    refined = [
+        refine(problem, ga.take(pool, jnp.asarray(part)), rconfig).chromosome
+        for part in np.split(chosen, batches)
+    ]
+    return jax.tree_util.tree_map(
+        lambda a, *b: jnp.concatenate([a, *b])[: a.shape[0] + k], pool, *refined
+    )
 
 
 def _polished_best(problem, config: ga.GAConfig, top: ga.Chromosome, k: int, steps: int):

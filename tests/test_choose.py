@@ -108,6 +108,11 @@ def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(p
         np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
     refined = ga.take(out, jnp.arange(size, size + k))
     np.testing.assert_array_equal(np.asarray(refined.tour), np.asarray(pool.tour)[expected])
+    # k not a multiple of POLISH_BATCH: k rows come back, the first batch the same as above
+    six = solve_mod.polish(problem, config, doubled, 6, steps=25)
+    assert solve_mod.POLISH_BATCH == 4 and six.tour.shape[0] == size + 6
+    for a, b in zip(six, out, strict=True):
+        np.testing.assert_array_equal(np.asarray(a[: size + k]), np.asarray(b))
     e_new, _ = jax.jit(ga.population_terms, static_argnums=2)(problem, refined, config)
     # the refinement returns its best iterate by the true search energy, the start included
     assert np.all(np.asarray(e_new) <= energy[expected] * (1 + 1e-6))

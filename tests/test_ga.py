@@ -118,6 +118,24 @@ def test_seeding_puts_seeds_first(scene1):
     new = ga.init_jit(jax.random.key(3), problem, config, seeds)
     np.testing.assert_array_equal(np.asarray(new.population.task[:4]), np.asarray(seeds.task))
     assert float(new.best_energy) <= float(state.best_energy) + 1e-7
+    # init_jit pads the seeds to P rows and counts them: with or without seeds, any number of
+    # them, with or without a start tour, the program compiled above; the seeds first, then the
+    # unseeded population's own rows (keyed: a start tour changes the tours only)
+    before = ga._init_program._cache_size()
+    plain = ga.init_jit(jax.random.key(3), problem, config).population
+    tour = jnp.arange(scene1.num_tasks, dtype=jnp.int32)[::-1]
+    for k, start in ((2, tour), (4, None), (0, tour)):
+        got = ga.init_jit(jax.random.key(3), problem, config, ga.take(seeds, jnp.arange(k)), start)
+        for a, b, c in zip(got.population, seeds, plain, strict=True):
+            np.testing.assert_array_equal(np.asarray(a[:k]), np.asarray(b[:k]))
+            if c.dtype != jnp.int32 or start is None:
+                np.testing.assert_array_equal(np.asarray(a[k:]), np.asarray(c[k:]))
+        if start is not None:
+            assert np.all(np.asarray(got.population.tour[k:]) == np.asarray(tour))
+    assert ga._init_program._cache_size() == before
+    with pytest.raises(ValueError, match="41 seeds for a population of 40"):
+        many = jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * 11)[:41], seeds)
+        ga.init_jit(jax.random.key(3), problem, config, many)
 
 
 def test_keyed_decode_carries_configurations(scene1):
