@@ -24,7 +24,9 @@ monitoring.register_event_listener(listen)
 import jaxbump
 if sys.argv[2] == "solve":
     scene = jaxbump.load_scene(sys.argv[1])
-    sol = jaxbump.solve(scene, seed=0, population=16, generations=4, runs=1)
+    # the cache is under test, not the search: no polish, no motion samples (fewer programs)
+    sol = jaxbump.solve(scene, seed=0, population=16, generations=4, runs=1, polish=0,
+                        motion_samples=0)
     found = {"cycle_time": sol.result.cycle_time, "tour": list(sol.result.tour)}
 else:  # one small program
     import jax, jax.numpy as jnp

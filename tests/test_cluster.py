@@ -14,6 +14,12 @@ from jaxbump.chromosome import decode, random_chromosome, repair
 from jaxbump.problem import make_problem
 
 dp = jax.jit(cluster.cycle_dp)
+# compiled, not op by op: eagerly, the repair's loops dispatch thousands of small programs
+random_repaired = jax.jit(
+    lambda k, problem, r: repair(problem, random_chromosome(k, problem, r, "keyed"), "keyed"),
+    static_argnums=2,
+)
+leg_cost = jax.jit(cluster.leg_cost, static_argnums=4)
 
 
 @settings(max_examples=40, deadline=None)
@@ -51,13 +57,10 @@ def test_leg_costs_add_up_to_the_search_terms(configs):
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     config = ga.GAConfig(population=2, num_intermediate=scene.intermediate, motion_samples=4)
-    # compiled, not op by op (eager repair and leg costs took most of a minute)
-    make = jax.jit(lambda k: repair(problem, random_chromosome(k, problem, 2, "keyed"), "keyed"))
-    chrom = make(jax.random.key(1))
+    chrom = random_repaired(jax.random.key(1), problem, 2)
     tour = chrom.tour
     task, offsets = chrom.task[tour], chrom.inter[tour]
-    leg = jax.jit(cluster.leg_cost, static_argnums=4)
-    legs = [leg(problem, task[i], task[(i + 1) % 4], offsets[i], 4) for i in range(4)]
+    legs = [leg_cost(problem, task[i], task[(i + 1) % 4], offsets[i], 4) for i in range(4)]
     time = sum(float(t) for t, _ in legs)
     nodes = float(jnp.sum(objective.config_flatness(problem, task)))
     violation = nodes + sum(float(v) for _, v in legs)
@@ -75,7 +78,7 @@ def test_improve_is_never_worse_than_its_start(configs):
     improve = jax.jit(cluster.improve, static_argnames=("motion_samples", "hood", "rounds"))
     price = cluster.VIOLATION_PRICE
     for k in keys:
-        chrom = repair(problem, random_chromosome(k, problem, 2, "keyed"), "keyed")
+        chrom = random_repaired(k, problem, 2)
         hood = cluster.Neighbourhood()
         new = improve(k, problem, chrom, 0.3, motion_samples=16, hood=hood, rounds=2)
         np.testing.assert_array_equal(np.asarray(new.tour), np.asarray(chrom.tour))
@@ -129,7 +132,7 @@ def test_project_onto_lands_on_the_point_near_its_start(configs):
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     project = jax.jit(lambda q, t: cluster.project_onto(problem, q, t))
-    chrom = repair(problem, random_chromosome(jax.random.key(3), problem, 2, "keyed"), "keyed")
+    chrom = random_repaired(jax.random.key(3), problem, 2)
     for k in range(4):
         q = chrom.task[k]
         on, miss = project(q, problem.tasks[k])
@@ -149,15 +152,12 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
     problem = make_problem(scene)
     r = scene.intermediate
     for k in jax.random.split(jax.random.key(11), 2):
-        chrom = repair(problem, random_chromosome(k, problem, r, "keyed"), "keyed")
+        chrom = random_repaired(k, problem, r)
         seeded, cost = cluster.seed_plan_jit(k, problem, chrom, 8, 4)
         np.testing.assert_array_equal(np.asarray(seeded.tour), np.asarray(chrom.tour))
         direct = chrom._replace(inter=jnp.zeros_like(chrom.inter))
         task = direct.task[direct.tour]
-        legs = [
-            cluster.leg_cost(problem, task[i], task[(i + 1) % 4], direct.inter[0], 4)
-            for i in range(4)
-        ]
+        legs = [leg_cost(problem, task[i], task[(i + 1) % 4], direct.inter[0], 4) for i in range(4)]
         nodes = float(jnp.sum(objective.config_flatness(problem, task)))
         own = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in legs)
         own += cluster.VIOLATION_PRICE * nodes
@@ -228,7 +228,7 @@ def test_screen_costs_every_tour_as_seed_plan_does(configs):
     cycle_cost is cycle_dp's total."""
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
-    chrom = repair(problem, random_chromosome(jax.random.key(5), problem, 2, "keyed"), "keyed")
+    chrom = random_repaired(jax.random.key(5), problem, 2)
     key = jax.random.key(9)
     tours, costs = cluster.screen_tours_jit(key, problem, chrom)
     assert tours.shape == (6, 4)

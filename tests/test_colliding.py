@@ -27,7 +27,8 @@ from jaxbump.scene import load_scene, parse_scene
 def two_link(name, polygons, points, robot=""):
     """A scene of the arm every test here uses (links 4 + 4, base at the origin, a 20 x 20
     workspace on the default 64 grid), so that all of them have one Problem shape and share
-    compiled programs. `polygons`: TOML arrays of vertices; `robot`: extra [robot] lines."""
+    compiled programs (and one run each: no cluster seed to compile). `polygons`: TOML arrays
+    of vertices; `robot`: extra [robot] lines."""
     text = (
         f'name = "{name}"\n[workspace]\norigin = [-10.0, -10.0]\nsize = 20.0\n[robot]\n'
         f"base = [0.0, 0.0]\nlink_lengths = [4.0, 4.0]\njoint_velocity = 0.6\n{robot}"
@@ -48,7 +49,7 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
     (out / "trajectory.csv").write_text("stale\n")  # an earlier run's: must not survive
-    argv = ["solve", str(scene_file), "--out", str(out), "--population", "30"]
+    argv = ["solve", str(scene_file), "--out", str(out), "--population", "30", "--runs", "1"]
     code = main(argv + ["--generations", "10", "--quiet"])
     err = capsys.readouterr().err
     assert code == EXIT_COLLIDES == 3
@@ -57,8 +58,8 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
     assert "every task point has collision-free configurations" in err
     doc = json.loads((out / "result.json").read_text())
     assert doc["collision_free"] is False
-    # 3 runs of 10 generations, then the retry (solve.RETRY_MOTION_FACTOR): 10 more
-    assert doc["generations"] == 40
+    # one run of 10 generations, then the retry (solve.RETRY_MOTION_FACTOR): 10 more
+    assert doc["generations"] == 20
     assert collides(load_scene(scene_file), doc)  # independently: it does collide
     assert not (out / "trajectory.csv").exists()
     target = tmp_path / "traj.csv"
@@ -90,7 +91,7 @@ def solve_cli(tmp_path, text, capsys):
     scene_file = tmp_path / "scene.toml"
     scene_file.write_text(text)
     out = tmp_path / "run"
-    argv = ["solve", str(scene_file), "--out", str(out), "--population", "30"]
+    argv = ["solve", str(scene_file), "--out", str(out), "--population", "30", "--runs", "1"]
     code = main(argv + ["--generations", "10", "--quiet"])
     return code, capsys.readouterr().err, scene_file, out
 

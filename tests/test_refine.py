@@ -3,6 +3,7 @@
 import dataclasses
 import importlib
 import json
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -25,9 +26,16 @@ def scene3(configs):
 
 
 def repaired(problem, scene, k, seed=0):
-    keys = jax.random.split(jax.random.key(seed), k)
+    return _repaired(jax.random.key(seed), problem, k, scene.intermediate)
+
+
+@partial(jax.jit, static_argnums=(2, 3))
+def _repaired(key, problem, k, intermediate):
+    """k random chromosomes put on their task points (compiled: eagerly, the repair's loops
+    dispatch thousands of small programs)."""
+    keys = jax.random.split(key, k)
     pop = jax.vmap(chrom_lib.random_chromosome, in_axes=(0, None, None, None))(
-        keys, problem, scene.intermediate, "keyed"
+        keys, problem, intermediate, "keyed"
     )
     return chrom_lib.repair_population(problem, pop, "keyed")
 
@@ -73,11 +81,12 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
 
     problem = make_problem(scene3)
     chrom = ga.take(repaired(problem, scene3, 2), 0)
-    plan = chrom_lib.decode(problem, chrom, "keyed")
-    tc = float(objective.cycle_time(problem, plan))
+    plan = jax.jit(chrom_lib.decode, static_argnums=2)(problem, chrom, "keyed")
+    tc = float(jax.jit(objective.cycle_time)(problem, plan))
     moves = scene3.num_tasks * (1 + scene3.intermediate)
+    smooth_tc = jax.jit(gradient.smooth_cycle_time)
     for tau in (0.1, 0.01, 0.001):
-        smooth = float(gradient.smooth_cycle_time(problem, plan, tau, 1e-6))
+        smooth = float(smooth_tc(problem, plan, tau, 1e-6))
         assert tc - 1e-3 <= smooth <= tc + moves * tau * np.log(scene3.num_joints) + 1e-3
 
 
@@ -92,13 +101,13 @@ def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     assert np.all(np.asarray(out.energy) <= np.asarray(out.start_energy))
     assert np.all(np.asarray(out.energy) < 0.999 * np.asarray(out.start_energy))
     # The energy reported is the true one of the chromosome returned, not the surrogate.
-    again = jax.vmap(lambda c: gradient.true_energy(problem, c, config))(out.chromosome)
+    again = jax.jit(jax.vmap(lambda c: gradient.true_energy(problem, c, config)))(out.chromosome)
     np.testing.assert_allclose(again, out.energy, rtol=1e-6)
     # Limits kept, tips still on their points.
-    plans = jax.vmap(lambda c: chrom_lib.decode(problem, c, "keyed"))(out.chromosome)
+    plans = jax.jit(jax.vmap(lambda c: chrom_lib.decode(problem, c, "keyed")))(out.chromosome)
     assert np.all(np.asarray(plans.task_configs) >= np.asarray(problem.joint_lo) - 1e-6)
     assert np.all(np.asarray(plans.task_configs) <= np.asarray(problem.joint_hi) + 1e-6)
-    misses = jax.vmap(lambda c: gradient._misses(problem, c, config))(out.chromosome)
+    misses = jax.jit(jax.vmap(lambda c: gradient._misses(problem, c, config)))(out.chromosome)
     assert np.all(np.asarray(misses) <= gradient.MISS_TOLERANCE)
 
 
