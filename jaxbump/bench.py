@@ -104,7 +104,7 @@ def bench(
     )
     compile_s = time.perf_counter() - start
 
-    state = jax.block_until_ready(init(key, problem, *ga.init_inputs(problem, config, None, None)))
+    state = jax.block_until_ready(init(key, problem, *ga.init_inputs(problem, config)))
     population_now = state.population
     jax.block_until_ready(evaluate(problem, population_now))  # warm
     eval_s = _median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)

@@ -418,15 +418,14 @@ def init(
         population = population._replace(tour=jnp.where(use, start, population.tour))
     if config.repair:
         population = chrom_lib.repair_population(problem, population, config.encoding)
-    if seeds is not None and num_seeds is None:
-        k = seeds.tour.shape[0]
-        population = jax.tree_util.tree_map(lambda p, s: p.at[:k].set(s), population, seeds)
-    elif seeds is not None:
-        seeded = jnp.arange(config.population) < num_seeds
+    if seeds is not None:
+        seeded = jnp.arange(config.population) < (
+            seeds.tour.shape[0] if num_seeds is None else num_seeds
+        )
         population = jax.tree_util.tree_map(
             lambda p, s: jnp.where(seeded.reshape((-1,) + (1,) * (p.ndim - 1)), s, p),
             population,
-            seeds,
+            _pad_rows(seeds, config.population),
         )
     population = shard(population, config)
     energy, violation = _evaluate(problem, population, config)
@@ -707,6 +706,14 @@ Returns (state, Metrics stacked over the chunk). Compiled once per (config, leng
 _init_program = jax.jit(init, static_argnames=("config",))
 
 
+def _pad_rows(tree, rows: int):
+    """Every leaf's leading axis filled up to `rows` with zeros."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.concatenate([x, jnp.zeros((rows - x.shape[0], *x.shape[1:]), x.dtype)]),
+        tree,
+    )
+
+
 def init_inputs(problem: Problem, config: GAConfig, seeds=None, start_tour=None):
     """The traced inputs after (key, problem) of the compiled init: (seeds padded to P rows,
     start tour, number of seeds). The same shapes with or without seeds (any k of them) and a
@@ -724,9 +731,7 @@ def init_inputs(problem: Problem, config: GAConfig, seeds=None, start_tour=None)
         k = seeds.tour.shape[0]
         if k > p:
             raise ValueError(f"{k} seeds for a population of {p}")
-        seeds = jax.tree_util.tree_map(
-            lambda x: jnp.concatenate([x, jnp.zeros((p - k, *x.shape[1:]), x.dtype)]), seeds
-        )
+        seeds = _pad_rows(seeds, p)
     if start_tour is None:
         start_tour = jnp.full((problem.num_tasks,), -1, jnp.int32)
     return seeds, jnp.asarray(start_tour, jnp.int32), jnp.int32(k)
