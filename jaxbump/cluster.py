@@ -137,12 +137,13 @@ def _with_own(problem: Problem, own, targets, others, others_miss):
     return configs, jnp.where(miss <= allowed, flat, BAD + miss)
 
 
-def cycle_dp(node, edge):
-    """The cheapest closed path choosing one candidate per layer: a min-plus DP.
+def cycle_dp_all(node, edge):
+    """The cheapest closed path through each start: a min-plus DP.
 
     node: (M, C) cost of candidate c at tour position i; edge: (M, C, C) cost of going from
-    candidate a at position i to candidate b at position i + 1 (mod M). Every start candidate
-    at position 0 is tried (vmapped). Returns (choice (M,) int32, total cost ()).
+    candidate a at position i to candidate b at position i + 1 (mod M). For every start
+    candidate s at position 0 (vmapped), the cheapest cycle that uses s there. Returns
+    (choices (C, M) int32, totals (C,)): row s is that cycle's candidate per position.
     """
     m, c = node.shape
 
@@ -163,11 +164,17 @@ def cycle_dp(node, edge):
 
         _, rest = jax.lax.scan(back, last, args, reverse=True)
         # rest[i] is the choice at position i + 1; position 0 is s
-        return jnp.concatenate([jnp.atleast_1d(s), rest]), close[last]
+        return jnp.concatenate([jnp.atleast_1d(s), rest]).astype(jnp.int32), close[last]
 
-    choices, totals = jax.vmap(from_start)(jnp.arange(c))
+    return jax.vmap(from_start)(jnp.arange(c))
+
+
+def cycle_dp(node, edge):
+    """The cheapest closed path choosing one candidate per layer (`cycle_dp_all`'s cheapest
+    start). Returns (choice (M,) int32, total cost ())."""
+    choices, totals = cycle_dp_all(node, edge)
     best = jnp.argmin(totals)
-    return choices[best].astype(jnp.int32), totals[best]
+    return choices[best], totals[best]
 
 
 def optimize(
@@ -285,7 +292,9 @@ def layer_edges(problem: Problem, a_sets, b_sets, detours, motion_samples: int, 
     whose direct move is fastest try the other detours. No detour can beat a collision-free
     direct move (a detour's time is at least the direct move's: eq. 6's sum of per-move maxima
     is at least the max of the sums, and violation is >= 0), so the pruning only loses detours
-    of colliding legs that are slow even before they go round anything."""
+    of colliding legs that are slow even before they go round anything. The pair of slots 0
+    (the chromosome's own leg, in `seed_plan` and `screen_tours`) is tried whenever it
+    collides, so its own offsets among the detours always count."""
     c = a_sets.shape[1]
 
     def cost_of(a, b, off):
@@ -312,6 +321,8 @@ def layer_edges(problem: Problem, a_sets, b_sets, detours, motion_samples: int, 
         )  # (C, C) each
         time = direct - price * violation
         score = jnp.where(violation > 0, -time, -jnp.inf).reshape(-1)
+        # slot 0 to slot 0 (the own leg) is always tried when it collides
+        score = score.at[0].set(jnp.where(violation[0, 0] > 0, jnp.inf, -jnp.inf))
         _, idx = jax.lax.top_k(score, keep)  # the fastest colliding direct moves
         ia, ib = idx // c, idx % c
 
@@ -344,43 +355,78 @@ def cycle_cost(node, edge):
     return jnp.min(paths + edge[m - 1].T)
 
 
-def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, detours: int):
+def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, detours: int, own_inter):
     """What `seed_plan` and `screen_tours` give the cycle DP, from one key: the candidates
     (T, num, n) (`own` (T, n) in slot 0, num - 1 coherent ones for `targets` (T, 2)), their
-    node violations, `detours` (D, r, n) sampled offsets of r intermediates (detour 0 the
-    direct move), the violation price and the pruning's `keep`."""
+    node violations, the detours (D + M, r, n): the direct move, the chromosome's own keyed
+    offsets `own_inter` (M, r, n) (so slot 0's cycle costs no more than the chromosome's own
+    legs) and D - 1 sampled offsets of r intermediates, the violation price and the pruning's
+    `keep`."""
     key_q, key_d = jax.random.split(key)
     coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
     configs, node = _with_own(problem, own, targets, coherent, miss)
-    shape = (detours, r, own.shape[-1])
-    offsets = DETOUR_SIGMA * jax.random.normal(key_d, shape, configs.dtype)
+    shape = (detours - 1, r, own.shape[-1])
+    sampled = DETOUR_SIGMA * jax.random.normal(key_d, shape, configs.dtype)
+    offsets = jnp.concatenate(
+        [jnp.zeros_like(sampled[:1]), own_inter.astype(configs.dtype), sampled]
+    )
     price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
-    return configs, node, offsets.at[0].set(0.0), price, max(1, num * num // DETOUR_PRUNE)
+    return configs, node, offsets, price, max(1, num * num // DETOUR_PRUNE)
+
+
+def seed_plans(
+    key,
+    problem: Problem,
+    chrom: Chromosome,
+    num: int,
+    motion_samples: int,
+    detours: int = 16,
+    top: int = 1,
+):
+    """`top` keyed chromosomes for `chrom`'s tour from `num` - 1 coherent candidates per task
+    plus the chromosome's own configurations (slot 0): the cheapest cycles through `top`
+    different candidates at tour position 0 (`cycle_dp_all`), cheapest first, over legs with
+    `detours` sampled detours (`detour_edges`, the direct move among them, tried on the fastest
+    1 / DETOUR_PRUNE of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
+    (Chromosome with a leading axis `top`, their DP costs (top,): time s + VIOLATION_PRICE x
+    violation)."""
+    m, r = chrom.inter.shape[:2]
+    configs, node, offsets_d, price, keep = _dp_inputs(
+        key,
+        problem,
+        chrom.task[chrom.tour],
+        problem.tasks[chrom.tour],
+        r,
+        num,
+        detours,
+        chrom.inter,
+    )
+    edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price, keep)
+    choices, totals = cycle_dp_all(price * node, edge)
+    order = jnp.argsort(totals, stable=True)[:top]  # the first of equals, as cycle_dp
+
+    def plan(choice):
+        task = configs[jnp.arange(m), choice]
+        offsets = offsets_d[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
+        return chrom._replace(
+            task=chrom.task.at[chrom.tour].set(task),
+            inter=chrom.inter.at[chrom.tour].set(offsets),
+        )
+
+    return jax.vmap(plan)(choices[order]), totals[order]
 
 
 def seed_plan(
     key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
 ):
-    """A keyed chromosome for `chrom`'s tour from `num` - 1 coherent candidates per task plus
-    the chromosome's own configurations (slot 0), the cheapest cycle by `cycle_dp` over legs
-    with `detours` sampled detours (`detour_edges`, the direct move among them, tried on the
-    fastest 1 / DETOUR_PRUNE of each layer's colliding legs). Returns
+    """A keyed chromosome for `chrom`'s tour: `seed_plans`' cheapest. Returns
     (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
-    m, r = chrom.inter.shape[:2]
-    configs, node, offsets_d, price, keep = _dp_inputs(
-        key, problem, chrom.task[chrom.tour], problem.tasks[chrom.tour], r, num, detours
-    )
-    edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price, keep)
-    choice, cost = cycle_dp(price * node, edge)
-    task = configs[jnp.arange(m), choice]
-    offsets = offsets_d[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
-    seeded = chrom._replace(
-        task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(offsets)
-    )
-    return seeded, cost
+    plans, costs = seed_plans(key, problem, chrom, num, motion_samples, detours, 1)
+    return jax.tree_util.tree_map(lambda x: x[0], plans), costs[0]
 
 
 seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4, 5))
+seed_plans_jit = jax.jit(seed_plans, static_argnums=(3, 4, 5, 6))
 
 
 # Screening of the tours next to the run's best one: candidates per task, motion samples and
@@ -433,7 +479,7 @@ def screen_tours(key, problem: Problem, chrom: Chromosome):
     (m, r), c = chrom.inter.shape[:2], SCREEN_CANDIDATES
     tours = screened_tours(chrom.tour)
     configs, node, offsets, price, keep = _dp_inputs(
-        key, problem, chrom.task, problem.tasks, r, c, SCREEN_DETOURS
+        key, problem, chrom.task, problem.tasks, r, c, SCREEN_DETOURS, chrom.inter
     )  # in task order: the same candidates and detours as seed_plan's on any tour
     src, dst = np.nonzero(~np.eye(m, dtype=bool))
     pair, _ = layer_edges(

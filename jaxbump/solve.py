@@ -6,10 +6,12 @@ are done, the best distinct candidates (every run's best-ever and the best of it
 population) are checked by the exact checker, and the fastest one that is collision-free and
 on every task point is returned (`choose`); if none is collision-free, the lowest-E one,
 reported as such. With `[ga] cluster_seed` (the default) run k + 1 instead starts from a
-cluster seed on a fixed tour (`_with_cluster_seed`). With `[ga] polish = K` (the default 16)
-the K fastest distinct candidates are refined by gradient (`polish`) before the choice, and
-each run's before its cluster seed; the refined ones join the candidates, and the exact
-checker decides as for any other.
+cluster seed on a fixed tour (`_with_cluster_seed`: the DP's SEED_PLANS cheapest cycles and
+the run's best). With `[ga] polish = K` (the default 16) the K fastest distinct candidates are
+refined by gradient (`polish`) before the choice, and each run's before its cluster seed; before
+the final polish the DP's FINAL_DP_PLANS cheapest cycles on the best candidate's tour are
+polished and join the candidates (`_with_dp_plans`); the refined ones join the candidates,
+and the exact checker decides as for any other.
 """
 
 from __future__ import annotations
@@ -352,13 +354,17 @@ def solve(
                     problem, config, candidates[-1], k, _polish_steps(s)
                 )
                 state = state._replace(best=best)
-            seeds, run_tour = _with_cluster_seed(key_seed, problem, state, s.cluster_seed)
+            seeds, run_tour = _with_cluster_seed(
+                key_seed, problem, state, s.cluster_seed, min(SEED_PLANS, s.population - 1)
+            )
             run_params = fixed_params
         elif num_seeds > 0 and run + 1 < s.runs:
             seeds = ga.top_individuals(state, num_seeds)
     if bar is not None:
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
+    if s.polish and FINAL_DP_PLANS and s.cluster_seed and s.encoding == "keyed":
+        pool = _with_dp_plans(jax.random.fold_in(key, 2000), problem, config, pool, s)
     if s.polish:
         pool = polish(problem, config, pool, s.polish, _polish_steps(s))
     plan, check, index = choose(scene, problem, config, pool)
@@ -420,30 +426,70 @@ def _cluster_seeding(s: Settings, tour) -> bool:
     return bool(s.cluster_seed) and s.encoding == "keyed" and tour is None
 
 
-def _with_cluster_seed(key, problem, state, num):
+# How many of the cluster DP's cheapest cycles (each through a different candidate at tour
+# position 0, `cluster.seed_plans`) seed the next run, beside the run's best moved onto the tour
+# (at most population - 1). The DP costs its legs with sampled detours, so its cheapest cycle
+# is not always the basin that ends fastest once the GA and the polish have worked on it: the
+# next run compares eight. Measured with FINAL_DP_PLANS = 8 (session 13, README): Scene II
+# seeds 0-9 median / worst 4.325 / 4.763 -> 4.015 / 4.365 s.
+SEED_PLANS = 8
+
+
+def _with_cluster_seed(key, problem, state, num, top: int = 1):
     """(seeds, tour) for the next run. The run's best tour and the other screened tours
     (cluster.screened_tours: every tour up to M = 7, else 2-opt and or-opt neighbours) are
     costed (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
-    individual is re-planned by the cluster DP (cluster.seed_plan, `num` coherent candidates
-    per task, legs with detours), and the finalist whose plan the DP costs least is the tour.
-    Seeds: that plan and the best individual itself moved onto the tour."""
+    individual is re-planned by the cluster DP (cluster.seed_plans, `num` coherent candidates
+    per task plus its own, legs with detours and its own offsets), and the finalist whose
+    cheapest plan the DP costs least is the tour. Seeds: the DP's `top` cheapest cycles there
+    (each through another candidate at tour position 0: other basins for the next run to
+    compare, not only the one the DP's sampled legs cost least) and the best individual itself
+    moved onto the tour."""
     key_screen, key_plan = jax.random.split(key)
     tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best)
     finalists = np.argsort(np.asarray(costs), kind="stable")[: cluster.SCREEN_FINALISTS]
     plans = [
-        cluster.seed_plan_jit(
+        cluster.seed_plans_jit(
             key_plan,
             problem,
             state.best._replace(tour=tours[i]),
             num,
             cluster.SEED_MOTION_SAMPLES,
+            cluster.SCREEN_DETOURS,
+            top,
         )
         for i in finalists
     ]
-    planned, _ = min(plans, key=lambda p: float(p[1]))  # the first of equals
-    on_it = state.best._replace(tour=planned.tour)
-    seeds = jax.tree_util.tree_map(lambda *x: jnp.stack(x), planned, on_it)
-    return seeds, planned.tour
+    planned, _ = min(plans, key=lambda p: float(p[1][0]))  # the first of equals
+    tour = planned.tour[0]
+    on_it = jax.tree_util.tree_map(lambda x: x[None], state.best._replace(tour=tour))
+    seeds = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), planned, on_it)
+    return seeds, tour
+
+
+# Before the final polish: the FINAL_DP_PLANS cheapest cycles of the cluster DP on the best
+# candidate's tour (`cluster.seed_plans`, [ga] cluster_seed candidates per task), each
+# polished, join the candidates (0: none). Measured alone on Scene II's ten final pools
+# (session 13): median / worst 4.325 / 4.763 -> 4.194 / 4.357 s, 4-6 s a solve.
+FINAL_DP_PLANS = 8
+
+
+def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
+    """`pool` and FINAL_DP_PLANS polished DP plans on its best candidate's tour: basins that
+    no run's population settled in, compared after the same polish as the GA's own."""
+    energies, violations, _ = _pool_terms(problem, pool, config)
+    best = ga.take(pool, int(np.argmin(np.asarray(ga.order_key(energies, violations, config)))))
+    plans, _ = cluster.seed_plans_jit(
+        key,
+        problem,
+        best,
+        s.cluster_seed,
+        cluster.SEED_MOTION_SAMPLES,
+        cluster.SCREEN_DETOURS,
+        FINAL_DP_PLANS,
+    )
+    polished = polish(problem, config, plans, FINAL_DP_PLANS, _polish_steps(s))
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), pool, polished)
 
 
 def _polish_steps(s: Settings) -> int:

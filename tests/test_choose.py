@@ -132,3 +132,33 @@ def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(p
 def arm_tips(scene, task_configs):
     """(k, M, 2) tip positions of (k, M, n) configurations, by the oracle's kinematics."""
     return np.stack([arm_points(scene, t)[:, -1] for t in task_configs])
+
+
+def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
+    """_with_dp_plans: the pool unchanged, then FINAL_DP_PLANS DP plans on the best candidate's
+    tour and the same plans polished: every tip on its point (the oracle's kinematics), the
+    polished ones at or below their starts by the search energy."""
+    scene, problem, config, pool, _ = pool_and_scene
+    monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 3)
+    s = solve_mod.settings(scene, generations=10, cluster_seed=8)  # polish: the short steps
+    out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, pool, s)
+    size = pool.tour.shape[0]
+    assert out.tour.shape[0] == size + 6
+    for leaf, given in zip(out, pool, strict=True):
+        np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
+    terms = jax.jit(ga.population_terms, static_argnums=2)
+    energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
+    best = int(np.argmin(np.asarray(ga.order_key(energy, violation, config))))
+    new = ga.take(out, jnp.arange(size, size + 6))
+    assert (np.asarray(new.tour) == np.asarray(pool.tour[best])).all()
+    plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(new)
+    miss = np.linalg.norm(
+        arm_tips(scene, np.asarray(plans.task_configs)) - scene.tasks[np.asarray(plans.tour)],
+        axis=-1,
+    )
+    assert miss.max() <= 1e-4 * scene.size
+    e_new, violation_new = (np.asarray(x) for x in terms(problem, new, config))
+    # polish() takes its starts fastest-clear first: the polished row j refines start order[j]
+    times = np.array([_oracle(scene, ga.take(plans, i))[2] for i in range(3)])
+    order = np.lexsort((times, violation_new[:3] > solve_mod.POLISH_VIOLATION))
+    np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)

@@ -14,6 +14,7 @@ from jaxbump.chromosome import decode, random_chromosome, repair
 from jaxbump.problem import make_problem
 
 dp = jax.jit(cluster.cycle_dp)
+dp_all = jax.jit(cluster.cycle_dp_all)
 # compiled, not op by op: eagerly, the repair's loops dispatch thousands of small programs
 random_repaired = jax.jit(
     lambda k, problem, r: repair(problem, random_chromosome(k, problem, r, "keyed"), "keyed"),
@@ -36,6 +37,27 @@ def test_cycle_dp_equals_brute_force(m, c, seed):
     best = min(cost(x) for x in itertools.product(range(c), repeat=m))
     assert float(total) == np.float32(best) or abs(float(total) - best) <= 1e-4 * best
     assert abs(cost(np.asarray(choice)) - float(total)) <= 1e-4 * max(best, 1.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 4), st.integers(1, 4), st.integers(0, 2**31 - 1))
+def test_cycle_dp_all_is_the_cheapest_cycle_through_each_start(m, c, seed):
+    """Row s of cycle_dp_all: a cycle with candidate s at position 0, as cheap as the cheapest
+    such cycle by brute force."""
+    rng = np.random.default_rng(seed)
+    node = rng.uniform(0, 10, (m, c)).astype(np.float32)
+    edge = rng.uniform(0, 10, (m, c, c)).astype(np.float32)
+    choices, totals = dp_all(node, edge)
+
+    def cost(x):
+        return sum(node[i, x[i]] + edge[i, x[i], x[(i + 1) % m]] for i in range(m))
+
+    for s in range(c):
+        best = min(cost((s, *x)) for x in itertools.product(range(c), repeat=m - 1))
+        row = np.asarray(choices[s])
+        assert row[0] == s
+        assert abs(float(totals[s]) - best) <= 1e-4 * max(best, 1.0)
+        assert abs(cost(row) - float(totals[s])) <= 1e-4 * max(best, 1.0)
 
 
 def test_cycle_dp_returns_a_planted_optimum():
@@ -145,9 +167,10 @@ def test_project_onto_lands_on_the_point_near_its_start(configs):
 
 
 def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(configs):
-    """Slot 0 holds the chromosome's own configurations and detour 0 is the direct move, so
-    the DP's cycle costs at most what the own configurations cost with direct legs; the seed
-    keeps the tour and every tip on its point."""
+    """Slot 0 holds the chromosome's own configurations, detour 0 is the direct move and the
+    own offsets are detours too, so the DP's cycle costs at most what the own configurations
+    cost with direct legs, and with their own legs; the seed keeps the tour and every tip on
+    its point."""
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     r = scene.intermediate
@@ -162,6 +185,12 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         own = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in legs)
         own += cluster.VIOLATION_PRICE * nodes
         assert float(cost) <= own * (1 + 1e-5) + 1e-3
+        own_legs = [
+            leg_cost(problem, task[i], task[(i + 1) % 4], chrom.inter[chrom.tour[i]], 4)
+            for i in range(4)
+        ]
+        with_offsets = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in own_legs)
+        assert float(cost) <= (with_offsets + cluster.VIOLATION_PRICE * nodes) * (1 + 1e-5) + 1e-3
         plan = decode(problem, seeded, "keyed")
         tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
             plan.task_configs
@@ -172,6 +201,32 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         _, v = ga.search_terms(problem, seeded, config)
         want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
         assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
+
+
+def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
+    """seed_plans: row 0 is seed_plan's plan, the costs rise, every row keeps the tour and
+    its tips on their points, and no two rows share their candidate at tour position 0."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
+    key = jax.random.key(8)
+    plans, costs = cluster.seed_plans_jit(key, problem, chrom, 8, 4, 16, 5)
+    one, cost = cluster.seed_plan_jit(key, problem, chrom, 8, 4)
+    costs = np.asarray(costs)
+    assert costs.shape == (5,) and (np.diff(costs) >= 0).all()
+    assert abs(float(cost) - costs[0]) <= 1e-6 * costs[0]
+    for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(plans), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b[0]))
+    first = []
+    for i in range(5):
+        p = decode(problem, ga.take(plans, i), "keyed")
+        np.testing.assert_array_equal(np.asarray(p.tour), np.asarray(chrom.tour))
+        tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
+            p.task_configs
+        )
+        np.testing.assert_allclose(tips, problem.tasks[p.tour], atol=1e-5)
+        first.append(tuple(np.asarray(p.task_configs[0]).round(6)))
+    assert len(set(first)) == 5
 
 
 def test_pruned_detours_only_lose_on_slow_colliding_legs(configs):
