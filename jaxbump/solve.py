@@ -363,7 +363,7 @@ def solve(
     if bar is not None:
         bar.close()
     pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
-    if s.polish and FINAL_DP_PLANS and s.cluster_seed and s.encoding == "keyed":
+    if s.polish and FINAL_DP_PLANS and _cluster_seeding(s, tour) and s.runs > 1:
         pool = _with_dp_plans(jax.random.fold_in(key, 2000), problem, config, pool, s)
     if s.polish:
         pool = polish(problem, config, pool, s.polish, _polish_steps(s))
@@ -467,9 +467,10 @@ def _with_cluster_seed(key, problem, state, num, top: int = 1):
     return seeds, tour
 
 
-# Before the final polish: the FINAL_DP_PLANS cheapest cycles of the cluster DP on the best
-# candidate's tour (`cluster.seed_plans`, [ga] cluster_seed candidates per task), each
-# polished, join the candidates (0: none). Measured alone on Scene II's ten final pools
+# Before the final polish of a solve whose runs were cluster-seeded (runs >= 2, the tour not
+# fixed): the FINAL_DP_PLANS cheapest cycles of the same DP on the best candidate's tour
+# (`cluster.seed_plans`, [ga] cluster_seed candidates per task; the seeds' compiled program),
+# each polished, join the candidates (0: none). Measured alone on Scene II's ten final pools
 # (session 13): median / worst 4.325 / 4.763 -> 4.194 / 4.357 s, 4-6 s a solve.
 FINAL_DP_PLANS = 8
 
