@@ -478,12 +478,10 @@ FINAL_DP_PLANS = 8
 def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
     """`pool` and FINAL_DP_PLANS polished DP plans on its best candidate's tour: basins that
     no run's population settled in, compared after the same polish as the GA's own."""
-    energies, violations, _ = _pool_terms(problem, pool, config)
-    best = ga.take(pool, int(np.argmin(np.asarray(ga.order_key(energies, violations, config)))))
     plans, _ = cluster.seed_plans_jit(
         key,
         problem,
-        best,
+        _search_best(problem, config, pool),
         s.cluster_seed,
         cluster.SEED_MOTION_SAMPLES,
         cluster.SCREEN_DETOURS,
@@ -535,9 +533,13 @@ def _polished_best(problem, config: ga.GAConfig, top: ga.Chromosome, k: int, ste
     """(top and k polished candidates, the best of them in the search's order): a run's
     candidates polished before the cluster seed re-plans its best (`polish`)."""
     pool = polish(problem, config, top, k, steps)
+    return pool, _search_best(problem, config, pool)
+
+
+def _search_best(problem, config: ga.GAConfig, pool: ga.Chromosome) -> ga.Chromosome:
+    """The first candidate of `pool` in the search's order (E, or constraint domination)."""
     energies, violations, _ = _pool_terms(problem, pool, config)
-    best = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
-    return pool, ga.take(pool, best)
+    return ga.take(pool, int(np.argmin(np.asarray(ga.order_key(energies, violations, config)))))
 
 
 def _terms_and_time(problem, chrom: ga.Chromosome, config: ga.GAConfig):

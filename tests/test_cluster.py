@@ -23,6 +23,12 @@ random_repaired = jax.jit(
 leg_cost = jax.jit(cluster.leg_cost, static_argnums=4)
 
 
+def _cycle_cost(node, edge, x):
+    """What choosing candidate x[i] at every position i costs, nodes and legs, by plain sums."""
+    m = len(x)
+    return sum(node[i, x[i]] + edge[i, x[i], x[(i + 1) % m]] for i in range(m))
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(2, 5), st.integers(1, 4), st.integers(0, 2**31 - 1))
 def test_cycle_dp_equals_brute_force(m, c, seed):
@@ -32,7 +38,7 @@ def test_cycle_dp_equals_brute_force(m, c, seed):
     choice, total = dp(node, edge)
 
     def cost(x):
-        return sum(node[i, x[i]] + edge[i, x[i], x[(i + 1) % m]] for i in range(m))
+        return _cycle_cost(node, edge, x)
 
     best = min(cost(x) for x in itertools.product(range(c), repeat=m))
     assert float(total) == np.float32(best) or abs(float(total) - best) <= 1e-4 * best
@@ -50,7 +56,7 @@ def test_cycle_dp_all_is_the_cheapest_cycle_through_each_start(m, c, seed):
     choices, totals = dp_all(node, edge)
 
     def cost(x):
-        return sum(node[i, x[i]] + edge[i, x[i], x[(i + 1) % m]] for i in range(m))
+        return _cycle_cost(node, edge, x)
 
     for s in range(c):
         best = min(cost((s, *x)) for x in itertools.product(range(c), repeat=m - 1))
