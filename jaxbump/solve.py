@@ -9,9 +9,9 @@ reported as such. With `[ga] cluster_seed` (the default) run k + 1 instead start
 cluster seed on a fixed tour (`_with_cluster_seed`: the DP's SEED_PLANS cheapest cycles and
 the run's best). With `[ga] polish = K` (the default 16) the K fastest distinct candidates are
 refined by gradient (`polish`) before the choice, and each run's before its cluster seed; before
-the final polish the DP's FINAL_DP_PLANS cheapest cycles on the best candidate's tour are
-polished and join the candidates (`_with_dp_plans`); the refined ones join the candidates,
-and the exact checker decides as for any other.
+the final polish, rounds of the DP on the best candidate so far (up to FINAL_DP_ROUNDS) give
+FINAL_DP_PLANS cycles each, polished, that join the candidates (`_with_dp_plans`); the refined
+ones join the candidates, and the exact checker decides as for any other.
 """
 
 from __future__ import annotations
@@ -362,7 +362,7 @@ def solve(
             seeds = ga.top_individuals(state, num_seeds)
     if bar is not None:
         bar.close()
-    pool = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
+    pool = _joined(*candidates)
     if s.polish and FINAL_DP_PLANS and _cluster_seeding(s, tour) and s.runs > 1:
         pool = _with_dp_plans(jax.random.fold_in(key, 2000), problem, config, pool, s)
     if s.polish:
@@ -391,9 +391,7 @@ def solve(
         )
         total_generations += int(state.generation)
         runs_done += 1
-        pool = jax.tree_util.tree_map(
-            lambda a, b: jnp.concatenate([a, b]), pool, ga.top_individuals(state, NUM_CANDIDATES)
-        )
+        pool = _joined(pool, ga.top_individuals(state, NUM_CANDIDATES))
         plan, check, index = choose(scene, problem, retry, pool)
     check_objective(scene, problem, plan, config, "for the plan found")
     counts = dict(
@@ -463,32 +461,60 @@ def _with_cluster_seed(key, problem, state, num, top: int = 1):
     planned, _ = min(plans, key=lambda p: float(p[1][0]))  # the first of equals
     tour = planned.tour[0]
     on_it = jax.tree_util.tree_map(lambda x: x[None], state.best._replace(tour=tour))
-    seeds = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), planned, on_it)
+    seeds = _joined(planned, on_it)
     return seeds, tour
 
 
 # Before the final polish of a solve whose runs were cluster-seeded (runs >= 2, the tour not
-# fixed): the FINAL_DP_PLANS cheapest cycles of the same DP on the best candidate's tour
-# (`cluster.seed_plans`, [ga] cluster_seed candidates per task; the seeds' compiled program),
-# each polished, join the candidates (0: none). Measured alone on Scene II's ten final pools
-# (session 13): median / worst 4.325 / 4.763 -> 4.194 / 4.357 s, 4-6 s a solve.
+# fixed): rounds of the same DP on the best candidate's tour (`cluster.seed_plans`, [ga]
+# cluster_seed candidates per task; the seeds' compiled program), its FINAL_DP_PLANS cheapest
+# cycles each polished and joined to the candidates (0: none). Each round starts from the best
+# so far (the search's order) with new coherent candidates and detours: a basin hop that keeps
+# what it finds. Up to FINAL_DP_ROUNDS rounds, stopping after FINAL_DP_PATIENCE in a row that
+# find nothing better (E lower by FINAL_DP_GAIN of itself, or feasible where the best was not).
+# Measured on Scene II's final pools (README, session 14; about 8 s a round there): one round,
+# median / worst 4.141 / 4.267 s; four 3.893 / 4.129; eight 3.891 / 4.121; up to six with
+# patience 2 3.890 / 4.281 (on 73643b9's pools); gain 1e-3 with patience 3 no better.
 FINAL_DP_PLANS = 8
+FINAL_DP_ROUNDS = 4
+FINAL_DP_PATIENCE = 2
+FINAL_DP_GAIN = 0.0
 
 
 def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
-    """`pool` and FINAL_DP_PLANS polished DP plans on its best candidate's tour: basins that
-    no run's population settled in, compared after the same polish as the GA's own."""
-    plans, _ = cluster.seed_plans_jit(
-        key,
-        problem,
-        _search_best(problem, config, pool),
-        s.cluster_seed,
-        cluster.SEED_MOTION_SAMPLES,
-        cluster.SCREEN_DETOURS,
-        FINAL_DP_PLANS,
-    )
-    polished = polish(problem, config, plans, FINAL_DP_PLANS, _polish_steps(s))
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), pool, polished)
+    """`pool` followed by each round's 2 FINAL_DP_PLANS rows (the DP's plans, then the same
+    plans polished, `polish`): basins that no run's population settled in, compared after the
+    same polish as the GA's own. Round i re-plans the best candidate so far."""
+    best = _search_best(problem, config, pool)
+    idle = 0
+    for i in range(FINAL_DP_ROUNDS):
+        plans, _ = cluster.seed_plans_jit(
+            jax.random.fold_in(key, i),
+            problem,
+            best,
+            s.cluster_seed,
+            cluster.SEED_MOTION_SAMPLES,
+            cluster.SCREEN_DETOURS,
+            FINAL_DP_PLANS,
+        )
+        polished = polish(problem, config, plans, FINAL_DP_PLANS, _polish_steps(s))
+        pool = _joined(pool, polished)
+        rows = _joined(jax.tree_util.tree_map(lambda x: x[None], best), polished)
+        energies, violations, _ = _pool_terms(problem, rows, config)
+        first = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
+        energies, violations = np.asarray(energies), np.asarray(violations)
+        cleared = violations[first] <= ga.FEASIBLE_VIOLATION < violations[0]
+        faster = energies[first] < energies[0] - FINAL_DP_GAIN * abs(energies[0])
+        idle = 0 if first != 0 and (cleared or faster) else idle + 1
+        best = ga.take(rows, first)
+        if idle >= FINAL_DP_PATIENCE:
+            break
+    return pool
+
+
+def _joined(*stacks: ga.Chromosome) -> ga.Chromosome:
+    """Stacks of chromosomes (a leading axis each), one after the other."""
+    return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *stacks)
 
 
 def _polish_steps(s: Settings) -> int:
@@ -636,7 +662,7 @@ def _check_saved_settings(saved: dict, base: Settings, folder) -> None:
 def _stack_candidates(candidates, state):
     """The finished runs' best individuals as one Chromosome (k,), k = 0 before the first."""
     if candidates:
-        return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *candidates)
+        return _joined(*candidates)
     return jax.tree_util.tree_map(lambda x: x[None][:0], state.best)
 
 

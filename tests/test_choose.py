@@ -135,11 +135,12 @@ def arm_tips(scene, task_configs):
 
 
 def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
-    """_with_dp_plans: the pool unchanged, then FINAL_DP_PLANS DP plans on the best candidate's
-    tour and the same plans polished: every tip on its point (the oracle's kinematics), the
-    polished ones at or below their starts by the search energy."""
+    """_with_dp_plans, one round: the pool unchanged, then FINAL_DP_PLANS DP plans on the best
+    candidate's tour and the same plans polished: every tip on its point (the oracle's
+    kinematics), the polished ones at or below their starts by the search energy."""
     scene, problem, config, pool, _ = pool_and_scene
     monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 3)
+    monkeypatch.setattr(solve_mod, "FINAL_DP_ROUNDS", 1)
     s = solve_mod.settings(scene, generations=10, cluster_seed=8)  # polish: the short steps
     out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, pool, s)
     size = pool.tour.shape[0]
@@ -162,3 +163,43 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     times = np.array([_oracle(scene, ga.take(plans, i))[2] for i in range(3)])
     order = np.lexsort((times, violation_new[:3] > solve_mod.POLISH_VIOLATION))
     np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)
+
+
+def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_scene, monkeypatch):
+    """_with_dp_plans' rounds: round i + 1 re-plans the best of round i's rows and the best
+    before (the search's order), and the loop stops after FINAL_DP_PATIENCE rounds in a row
+    that find nothing better. The DP and the polish are stubbed (the DP hands out given rows,
+    the polish returns them twice), so only the loop is under test."""
+    scene, problem, config, pool, _ = pool_and_scene
+    terms = jax.jit(ga.population_terms, static_argnums=2)
+    energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
+    order = np.argsort(np.asarray(ga.order_key(energy, violation, config)), kind="stable")
+    best, worst = ga.take(pool, int(order[0])), ga.take(pool, int(order[-1]))
+    rest = ga.take(pool, jnp.asarray(order[1:]))  # the pool without its best
+    seen = []
+
+    def fake_dp(key, problem, chrom, num, motion, detours, top):
+        seen.append(chrom)
+        row = best if len(seen) == 1 else worst  # round 0 finds the held-out best
+        return jax.tree_util.tree_map(lambda x: jnp.stack([x] * top), row), jnp.zeros(top)
+
+    def fake_polish(problem, config, plans, k, steps=0):
+        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:k]]), plans)
+
+    monkeypatch.setattr(solve_mod.cluster, "seed_plans_jit", fake_dp)
+    monkeypatch.setattr(solve_mod, "polish", fake_polish)
+    monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 2)
+    monkeypatch.setattr(solve_mod, "FINAL_DP_ROUNDS", 10)
+    monkeypatch.setattr(solve_mod, "FINAL_DP_PATIENCE", 3)
+    s = solve_mod.settings(scene, generations=10, cluster_seed=8)
+    out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, rest, s)
+    assert len(seen) == 1 + 3  # one round that improves, then three idle ones
+    starts = [np.asarray(c.task) for c in seen]
+    np.testing.assert_array_equal(starts[0], np.asarray(rest.task[0]))  # the given pool's best
+    for later in starts[1:]:
+        np.testing.assert_array_equal(later, np.asarray(best.task))  # the better one found
+    assert out.tour.shape[0] == rest.tour.shape[0] + 4 * 2 * 2
+    monkeypatch.setattr(solve_mod, "FINAL_DP_PATIENCE", 20)
+    seen.clear()
+    solve_mod._with_dp_plans(jax.random.key(1), problem, config, rest, s)
+    assert len(seen) == 10  # never idle long enough: every round runs
