@@ -468,17 +468,20 @@ def _with_cluster_seed(key, problem, state, num, top: int = 1):
 # Before the final polish of a solve whose runs were cluster-seeded (runs >= 2, the tour not
 # fixed): rounds of the same DP on the best candidate's tour (`cluster.seed_plans`, [ga]
 # cluster_seed candidates per task; the seeds' compiled program), its FINAL_DP_PLANS cheapest
-# cycles each polished and joined to the candidates (0: none). Each round starts from the best
-# so far (the search's order) with new coherent candidates and detours: a basin hop that keeps
-# what it finds. Up to FINAL_DP_ROUNDS rounds, stopping after FINAL_DP_PATIENCE in a row that
+# cycles each polished and joined to the candidates (0: none). Round i > 0 starts from the best
+# so far (the search's order) with new coherent candidates and detours, a basin hop that keeps
+# what it finds; up to FINAL_DP_ROUNDS rounds, stopping after FINAL_DP_PATIENCE in a row that
 # find nothing better (E lower by FINAL_DP_GAIN of itself, or feasible where the best was not).
-# Measured on Scene II's final pools (README, session 14; about 8 s a round there): one round,
-# median / worst 4.141 / 4.267 s; four 3.893 / 4.129; eight 3.891 / 4.121; up to six with
-# patience 2 3.890 / 4.281 (on 73643b9's pools); gain 1e-3 with patience 3 no better.
+# Measured (README, session 14), Scene II seeds 0-9 in the solve: one round (session 13) six
+# seeds in the 3.89 s basin, median / worst 4.015 / 4.365 s, walls 46-92 s; up to 6 rounds
+# (gain 0) seven, 3.891 / 4.355, 67-117 s; up to 4 (gain 5e-3) six, 3.891 / 4.364, 65-99 s.
+# Scene III seeds 0-2, 4 rounds: 0.1% faster, +57 s. The hops are too rare to pay for their
+# time (the DP's sampled detours price the other basin's legs far above what the GA makes of
+# them), so the default is one round.
 FINAL_DP_PLANS = 8
-FINAL_DP_ROUNDS = 4
+FINAL_DP_ROUNDS = 1
 FINAL_DP_PATIENCE = 2
-FINAL_DP_GAIN = 0.0
+FINAL_DP_GAIN = 5e-3
 
 
 def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
@@ -489,7 +492,7 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
     idle = 0
     for i in range(FINAL_DP_ROUNDS):
         plans, _ = cluster.seed_plans_jit(
-            jax.random.fold_in(key, i),
+            key if i == 0 else jax.random.fold_in(key, i),  # one round: session 13's plans
             problem,
             best,
             s.cluster_seed,
