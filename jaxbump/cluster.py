@@ -390,8 +390,21 @@ def seed_plans(
     1 / DETOUR_PRUNE of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
     (Chromosome with a leading axis `top`, their DP costs (top,): time s + VIOLATION_PRICE x
     violation)."""
-    m, r = chrom.inter.shape[:2]
-    configs, node, offsets_d, price, keep = _dp_inputs(
+    configs, node, offsets, edge, which = _tour_legs(
+        key, problem, chrom, num, motion_samples, detours
+    )
+    choices, totals = cycle_dp_all(node, edge)
+    order = jnp.argsort(totals, stable=True)[:top]  # the first of equals, as cycle_dp
+    plans = jax.vmap(lambda c: _plan_of(chrom, configs, offsets, which, c))(choices[order])
+    return plans, totals[order]
+
+
+def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, motion_samples, detours):
+    """The cycle DP's inputs for `chrom`'s tour (`_dp_inputs`, `detour_edges`): candidates
+    (M, num, n) in tour order, node costs (M, num) and edges (M, num, num) both in seconds
+    (violation priced), the detours' offsets (D, r, n) and which detour each edge takes."""
+    r = chrom.inter.shape[1]
+    configs, node, offsets, price, keep = _dp_inputs(
         key,
         problem,
         chrom.task[chrom.tour],
@@ -401,19 +414,50 @@ def seed_plans(
         detours,
         chrom.inter,
     )
-    edge, which = detour_edges(problem, configs, offsets_d, motion_samples, price, keep)
-    choices, totals = cycle_dp_all(price * node, edge)
-    order = jnp.argsort(totals, stable=True)[:top]  # the first of equals, as cycle_dp
+    edge, which = detour_edges(problem, configs, offsets, motion_samples, price, keep)
+    return configs, price * node, offsets, edge, which
 
-    def plan(choice):
-        task = configs[jnp.arange(m), choice]
-        offsets = offsets_d[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
-        return chrom._replace(
-            task=chrom.task.at[chrom.tour].set(task),
-            inter=chrom.inter.at[chrom.tour].set(offsets),
-        )
 
-    return jax.vmap(plan)(choices[order]), totals[order]
+def _plan_of(chrom: Chromosome, configs, offsets, which, choice) -> Chromosome:
+    """`chrom` with, at every tour position i, candidate choice[i] of `configs` (M, C, n) and
+    the detour `which` (M, C, C) picks out of `offsets` (D, r, n) for the leg leaving it."""
+    m = configs.shape[0]
+    task = configs[jnp.arange(m), choice]
+    inter = offsets[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
+    return chrom._replace(
+        task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(inter)
+    )
+
+
+def fold_signature(configs) -> jax.Array:
+    """(...,) int32: which way the arm folds at each joint after the first, for configurations
+    (..., n): bit j - 1 is set where joint j, wrapped into [-pi, pi), is positive. 2^(n - 1)
+    signatures; a whole cycle in one of them is one posture family (Scene II's two basins on
+    the same tour fold opposite ways at joints 1 and 2)."""
+    bent = kinematics.wrap_angle(configs[..., 1:], -jnp.pi) > 0
+    return bent.astype(jnp.int32) @ (2 ** jnp.arange(configs.shape[-1] - 1, dtype=jnp.int32))
+
+
+def fold_plans(
+    key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
+):
+    """One keyed chromosome per fold signature for `chrom`'s tour: the cheapest cycle (the
+    cycle DP) whose candidate at every tour position has signature s (`fold_signature`), over
+    the candidates and legs `seed_plans` uses with the same arguments. `seed_plans` ranks all
+    cycles together, and its cheapest ones stay in the basin of the chromosome's own
+    configurations, whose legs its own offsets fit; here every posture family gets a plan for
+    the polish to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
+    VIOLATION_PRICE x violation, inf where some position has no candidate of signature s)."""
+    configs, node, offsets, edge, which = _tour_legs(
+        key, problem, chrom, num, motion_samples, detours
+    )
+    folds = fold_signature(configs)  # (M, C)
+
+    def plan(s):
+        choice, total = cycle_dp(jnp.where(folds == s, node, jnp.inf), edge)
+        return _plan_of(chrom, configs, offsets, which, choice), total
+
+    return jax.vmap(plan)(jnp.arange(2 ** (problem.num_joints - 1)))
 
 
 def seed_plan(
@@ -427,6 +471,7 @@ def seed_plan(
 
 seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4, 5))
 seed_plans_jit = jax.jit(seed_plans, static_argnums=(3, 4, 5, 6))
+fold_plans_jit = jax.jit(fold_plans, static_argnums=(3, 4, 5))
 
 
 # Screening of the tours next to the run's best one: candidates per task, motion samples and

@@ -482,6 +482,10 @@ FINAL_DP_PLANS = 8
 FINAL_DP_ROUNDS = 1
 FINAL_DP_PATIENCE = 2
 FINAL_DP_GAIN = 5e-3
+# With the first round, the DP's cheapest cycle in every fold signature (`cluster.fold_plans`:
+# one posture family each, 2^(n - 1)), polished and joined: the other basins on the same tour,
+# which the DP's cheapest cycles overall never reach (README, session 14).
+FINAL_FOLD_PLANS = False
 
 
 def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
@@ -502,6 +506,8 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
         )
         polished = polish(problem, config, plans, FINAL_DP_PLANS, _polish_steps(s))
         pool = _joined(pool, polished)
+        if i == 0 and FINAL_FOLD_PLANS:
+            pool = _with_fold_plans(jax.random.fold_in(key, 99), problem, config, pool, best, s)
         rows = _joined(jax.tree_util.tree_map(lambda x: x[None], best), polished)
         energies, violations, _ = _pool_terms(problem, rows, config)
         first = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
@@ -513,6 +519,19 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
         if idle >= FINAL_DP_PATIENCE:
             break
     return pool
+
+
+def _with_fold_plans(key, problem, config: ga.GAConfig, pool, best, s: Settings):
+    """`pool` followed by `cluster.fold_plans`' plans for `best`'s tour (the cheapest cycle in
+    each fold signature that has a candidate at every position), and the same plans polished."""
+    plans, costs = cluster.fold_plans_jit(
+        key, problem, best, s.cluster_seed, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
+    )
+    found = np.flatnonzero(np.isfinite(np.asarray(costs)))
+    if found.size == 0:
+        return pool
+    plans = ga.take(plans, jnp.asarray(found))
+    return _joined(pool, polish(problem, config, plans, int(found.size), _polish_steps(s)))
 
 
 def _joined(*stacks: ga.Chromosome) -> ga.Chromosome:

@@ -141,6 +141,7 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     scene, problem, config, pool, _ = pool_and_scene
     monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 3)
     monkeypatch.setattr(solve_mod, "FINAL_DP_ROUNDS", 1)
+    monkeypatch.setattr(solve_mod, "FINAL_FOLD_PLANS", False)
     s = solve_mod.settings(scene, generations=10, cluster_seed=8)  # polish: the short steps
     out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, pool, s)
     size = pool.tour.shape[0]
@@ -191,6 +192,7 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
     monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 2)
     monkeypatch.setattr(solve_mod, "FINAL_DP_ROUNDS", 10)
     monkeypatch.setattr(solve_mod, "FINAL_DP_PATIENCE", 3)
+    monkeypatch.setattr(solve_mod, "FINAL_FOLD_PLANS", False)
     s = solve_mod.settings(scene, generations=10, cluster_seed=8)
     out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, rest, s)
     assert len(seen) == 1 + 3  # one round that improves, then three idle ones
@@ -203,3 +205,31 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
     seen.clear()
     solve_mod._with_dp_plans(jax.random.key(1), problem, config, rest, s)
     assert len(seen) == 10  # never idle long enough: every round runs
+
+
+def test_fold_plans_join_the_pool_polished(pool_and_scene):
+    """_with_fold_plans: the pool unchanged, then one plan per fold signature that has a
+    candidate at every position (cluster.fold_plans) and the same plans polished, all on the
+    given chromosome's tour with every tip on its point (the oracle's kinematics)."""
+    scene, problem, config, pool, _ = pool_and_scene
+    s = solve_mod.settings(scene, generations=10, cluster_seed=8)
+    best = ga.take(pool, 8)  # on its points (rows 0-7 are moved off theirs)
+    key = jax.random.key(2)
+    out = solve_mod._with_fold_plans(key, problem, config, pool, best, s)
+    cluster = solve_mod.cluster
+    _, costs = cluster.fold_plans_jit(
+        key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
+    )
+    found = int(np.isfinite(np.asarray(costs)).sum())
+    size = pool.tour.shape[0]
+    assert found >= 1 and out.tour.shape[0] == size + 2 * found
+    for leaf, given in zip(out, pool, strict=True):
+        np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
+    new = ga.take(out, jnp.arange(size, size + 2 * found))
+    assert (np.asarray(new.tour) == np.asarray(best.tour)).all()
+    plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(new)
+    miss = np.linalg.norm(
+        arm_tips(scene, np.asarray(plans.task_configs)) - scene.tasks[np.asarray(plans.tour)],
+        axis=-1,
+    )
+    assert miss.max() <= 1e-4 * scene.size

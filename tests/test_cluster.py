@@ -235,6 +235,59 @@ def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
     assert len(set(first)) == 5
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 6), st.integers(0, 2**31 - 1))
+def test_fold_signature_is_the_sign_of_every_joint_after_the_first(n, seed):
+    """fold_signature against NumPy: bit j - 1 set where joint j, as a point on the circle,
+    lies in the upper half (angle in (0, pi)), whatever turns the value carries."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-4 * np.pi, 4 * np.pi, (7, n)).astype(np.float32)
+    got = np.asarray(cluster.fold_signature(jnp.asarray(q)))
+    upper = np.sin(q[:, 1:].astype(np.float64)) > 0
+    np.testing.assert_array_equal(got, (upper * 2 ** np.arange(n - 1)).sum(axis=1))
+
+
+def test_fold_plans_are_the_cheapest_cycle_of_every_signature(configs):
+    """fold_plans against brute force over every choice of 6 candidates at each of Scene II's 4
+    positions, on the same legs (`_tour_legs` with the same key): per fold signature, the
+    cheapest cycle whose every candidate has that signature (inf where a position has none),
+    and each plan's configurations are that cycle's, tips on their points."""
+    scene = load_scene(configs / "scene2.toml")
+    problem = make_problem(scene)
+    chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
+    key = jax.random.key(3)
+    plans, costs = cluster.fold_plans_jit(key, problem, chrom, 6, 4, 8)
+    legs = jax.jit(cluster._tour_legs, static_argnums=(3, 4, 5))
+    cands, node, _, edge, _ = (np.asarray(x) for x in legs(key, problem, chrom, 6, 4, 8))
+    folds = np.asarray(cluster.fold_signature(jnp.asarray(cands)))
+    m, c = node.shape
+    best = {}
+    for x in itertools.product(range(c), repeat=m):
+        sig = {int(folds[i, x[i]]) for i in range(m)}
+        if len(sig) == 1:
+            s = sig.pop()
+            cost = _cycle_cost(node.astype(np.float64), edge.astype(np.float64), x)
+            if cost < best.get(s, (np.inf,))[0]:
+                best[s] = (cost, x)
+    costs = np.asarray(costs)
+    assert costs.shape == (2 ** (problem.num_joints - 1),)
+    assert best  # some signature has a candidate at every position
+    for s in range(costs.size):
+        if s not in best:
+            assert np.isinf(costs[s])
+            continue
+        cost, x = best[s]
+        np.testing.assert_allclose(costs[s], cost, rtol=1e-5)
+        p = decode(problem, ga.take(plans, s), "keyed")
+        np.testing.assert_array_equal(np.asarray(p.tour), np.asarray(chrom.tour))
+        chosen = cands[np.arange(m), list(x)]
+        np.testing.assert_allclose(np.asarray(p.task_configs), chosen, atol=1e-6)
+        tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
+            p.task_configs
+        )
+        np.testing.assert_allclose(tips, problem.tasks[p.tour], atol=1e-5)
+
+
 def test_pruned_detours_only_lose_on_slow_colliding_legs(configs):
     """detour_edges with `keep`: a leg whose direct move is collision-free costs the same as
     with every detour tried (no detour beats it); the kept colliding legs cost the same too;
