@@ -508,10 +508,11 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
         pool = _joined(pool, polished)
         if i == 0 and FINAL_FOLD_PLANS:
             pool = _with_fold_plans(jax.random.fold_in(key, 99), problem, config, pool, best, s)
+        if i + 1 == FINAL_DP_ROUNDS:
+            break  # no round after this one: nothing to compare for
         rows = _joined(jax.tree_util.tree_map(lambda x: x[None], best), polished)
-        energies, violations, _ = _pool_terms(problem, rows, config)
+        energies, violations = (np.asarray(x) for x in _pool_terms(problem, rows, config)[:2])
         first = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
-        energies, violations = np.asarray(energies), np.asarray(violations)
         cleared = violations[first] <= ga.FEASIBLE_VIOLATION < violations[0]
         faster = energies[first] < energies[0] - FINAL_DP_GAIN * abs(energies[0])
         idle = 0 if first != 0 and (cleared or faster) else idle + 1
