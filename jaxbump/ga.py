@@ -389,6 +389,12 @@ def take(tree, idx):
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
 
+def as_rows(tree):
+    """One individual (or any pytree) as a stack of one: a leading axis of length 1 on every
+    leaf, the inverse of `take(stack, 0)`."""
+    return jax.tree_util.tree_map(lambda x: x[None], tree)
+
+
 def init(
     key,
     problem: Problem,
@@ -860,5 +866,5 @@ def top_individuals(state: GAState, k: int) -> Chromosome:
     fitness first: lowest E with "penalty", constraint domination with "deb")."""
     order = jnp.argsort(-state.fitness, stable=True)[: max(k - 1, 0)]
     rest = take(state.population, order)
-    best = jax.tree_util.tree_map(lambda x: x[None], state.best)
+    best = as_rows(state.best)
     return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)
