@@ -460,7 +460,7 @@ def _with_cluster_seed(key, problem, state, num, top: int = 1):
     ]
     planned, _ = min(plans, key=lambda p: float(p[1][0]))  # the first of equals
     tour = planned.tour[0]
-    on_it = jax.tree_util.tree_map(lambda x: x[None], state.best._replace(tour=tour))
+    on_it = ga.as_rows(state.best._replace(tour=tour))
     seeds = _joined(planned, on_it)
     return seeds, tour
 
@@ -484,8 +484,10 @@ FINAL_DP_PATIENCE = 2
 FINAL_DP_GAIN = 5e-3
 # With the first round, the DP's cheapest cycle in every fold signature (`cluster.fold_plans`:
 # one posture family each, 2^(n - 1)), polished and joined: the other basins on the same tour,
-# which the DP's cheapest cycles overall never reach (README, session 14).
-FINAL_FOLD_PLANS = False
+# which the DP's cheapest cycles overall never reach. Measured in the solve, seeds 0-9 (README,
+# sessions 14-15): Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
+# 5.568 / 6.125 -> 5.535 / 5.869 s, none of the 20 worse by more than 0.02%; +10-20 s a solve.
+FINAL_FOLD_PLANS = True
 
 
 def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
@@ -510,7 +512,7 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
             pool = _with_fold_plans(jax.random.fold_in(key, 99), problem, config, pool, best, s)
         if i + 1 == FINAL_DP_ROUNDS:
             break  # no round after this one: nothing to compare for
-        rows = _joined(jax.tree_util.tree_map(lambda x: x[None], best), polished)
+        rows = _joined(ga.as_rows(best), polished)
         energies, violations = (np.asarray(x) for x in _pool_terms(problem, rows, config)[:2])
         first = int(np.argmin(np.asarray(ga.order_key(energies, violations, config))))
         cleared = violations[first] <= ga.FEASIBLE_VIOLATION < violations[0]
@@ -686,7 +688,7 @@ def _stack_candidates(candidates, state):
     """The finished runs' best individuals as one Chromosome (k,), k = 0 before the first."""
     if candidates:
         return _joined(*candidates)
-    return jax.tree_util.tree_map(lambda x: x[None][:0], state.best)
+    return ga.take(ga.as_rows(state.best), slice(0, 0))
 
 
 def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
@@ -698,7 +700,7 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
     rconfig = ga.refine_config(config)._replace(
         steps=FINAL_REFINE_STEPS, optimizer=s.refine_optimizer
     )
-    out = refine(problem, jax.tree_util.tree_map(lambda x: x[None], chrom), rconfig)
+    out = refine(problem, ga.as_rows(chrom), rconfig)
     new_plan = chrom_lib.decode(problem, ga.take(out.chromosome, 0), config.encoding)
     old_e = float(objective.energy(problem, plan))
     new_e = float(objective.energy(problem, new_plan))
