@@ -355,7 +355,7 @@ def solve(
                 )
                 state = state._replace(best=best)
             seeds, run_tour = _with_cluster_seed(
-                key_seed, problem, state, s.cluster_seed, min(SEED_PLANS, s.population - 1)
+                key_seed, problem, config, state, s, min(SEED_PLANS, s.population - 1)
             )
             run_params = fixed_params
         elif num_seeds > 0 and run + 1 < s.runs:
@@ -433,16 +433,18 @@ def _cluster_seeding(s: Settings, tour) -> bool:
 SEED_PLANS = 8
 
 
-def _with_cluster_seed(key, problem, state, num, top: int = 1):
+def _with_cluster_seed(key, problem, config: ga.GAConfig, state, s: Settings, top: int = 1):
     """(seeds, tour) for the next run. The run's best tour and the other screened tours
     (cluster.screened_tours: every tour up to M = 7, else 2-opt and or-opt neighbours) are
     costed (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
-    individual is re-planned by the cluster DP (cluster.seed_plans, `num` coherent candidates
-    per task plus its own, legs with detours and its own offsets), and the finalist whose
-    cheapest plan the DP costs least is the tour. Seeds: the DP's `top` cheapest cycles there
-    (each through another candidate at tour position 0: other basins for the next run to
-    compare, not only the one the DP's sampled legs cost least) and the best individual itself
-    moved onto the tour."""
+    individual is re-planned by the cluster DP (cluster.seed_plans, [ga] cluster_seed coherent
+    candidates per task plus its own, legs with detours and its own offsets), and the finalist
+    whose cheapest plan the DP costs least is the tour. Seeds: the DP's `top` cheapest cycles
+    there (each through another candidate at tour position 0: other basins for the next run to
+    compare, not only the one the DP's sampled legs cost least), the best individual itself
+    moved onto the tour and, with SEED_FOLD_PLANS, the polished fold plans (`_fold_plans`: one
+    posture family each, for the run to finish what the polish starts), as many as the
+    population has room for."""
     key_screen, key_plan = jax.random.split(key)
     tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best)
     finalists = np.argsort(np.asarray(costs), kind="stable")[: cluster.SCREEN_FINALISTS]
@@ -451,7 +453,7 @@ def _with_cluster_seed(key, problem, state, num, top: int = 1):
             key_plan,
             problem,
             state.best._replace(tour=tours[i]),
-            num,
+            s.cluster_seed,
             cluster.SEED_MOTION_SAMPLES,
             cluster.SCREEN_DETOURS,
             top,
@@ -462,6 +464,13 @@ def _with_cluster_seed(key, problem, state, num, top: int = 1):
     tour = planned.tour[0]
     on_it = ga.as_rows(state.best._replace(tour=tour))
     seeds = _joined(planned, on_it)
+    room = s.population - seeds.tour.shape[0]
+    if SEED_FOLD_PLANS and room > 0:
+        folds = _fold_plans(
+            jax.random.fold_in(key_plan, 99), problem, config, ga.take(on_it, 0), s, room
+        )
+        if folds is not None:
+            seeds = _joined(seeds, folds[1])
     return seeds, tour
 
 
@@ -488,6 +497,10 @@ FINAL_DP_GAIN = 5e-3
 # sessions 14-15): Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
 # 5.568 / 6.125 -> 5.535 / 5.869 s, none of the 20 worse by more than 0.02%; +10-20 s a solve.
 FINAL_FOLD_PLANS = True
+# The same fold plans, polished, seed every cluster-seeded run after the first too
+# (`_with_cluster_seed`), so that the run's generations finish the posture families the polish
+# starts, instead of only the final polish.
+SEED_FOLD_PLANS = False
 
 
 def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Settings):
@@ -525,16 +538,33 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
 
 
 def _with_fold_plans(key, problem, config: ga.GAConfig, pool, best, s: Settings):
-    """`pool` followed by `cluster.fold_plans`' plans for `best`'s tour (the cheapest cycle in
-    each fold signature that has a candidate at every position), and the same plans polished."""
+    """`pool` followed by `_fold_plans`' plans for `best`'s tour, then the same plans
+    polished."""
+    folds = _fold_plans(key, problem, config, best, s, FOLD_PLANS_MAX)
+    return pool if folds is None else _joined(pool, *folds)
+
+
+# At most this many fold plans (the DP's cheapest) are polished: all 2^(n - 1) signatures up
+# to n = 4 joints, the cheapest 8 for longer arms.
+FOLD_PLANS_MAX = 8
+
+
+def _fold_plans(key, problem, config: ga.GAConfig, best, s: Settings, limit: int):
+    """(plans, the same plans polished) or None: `cluster.fold_plans` for `best`'s tour, the
+    cheapest cycle in each fold signature that has a candidate at every position, the `limit`
+    cheapest of them (by the DP's cost)."""
     plans, costs = cluster.fold_plans_jit(
         key, problem, best, s.cluster_seed, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
     )
-    found = np.flatnonzero(np.isfinite(np.asarray(costs)))
+    costs = np.asarray(costs)
+    found = np.flatnonzero(np.isfinite(costs))
+    found = found[np.argsort(costs[found], kind="stable")][:limit]
     if found.size == 0:
-        return pool
-    plans = ga.take(plans, jnp.asarray(found))
-    return _joined(pool, polish(problem, config, plans, int(found.size), _polish_steps(s)))
+        return None
+    plans = ga.take(plans, jnp.asarray(np.sort(found)))  # signature order, as before
+    k = int(found.size)
+    polished = polish(problem, config, plans, k, _polish_steps(s))
+    return plans, ga.take(polished, jnp.arange(k, 2 * k))
 
 
 def _joined(*stacks: ga.Chromosome) -> ga.Chromosome:

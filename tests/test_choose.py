@@ -233,3 +233,27 @@ def test_fold_plans_join_the_pool_polished(pool_and_scene):
         axis=-1,
     )
     assert miss.max() <= 1e-4 * scene.size
+
+
+def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
+    """_fold_plans with a limit: the `limit` signatures the DP costs least (of those it found),
+    in signature order, each followed by its polished copy; without one, every finite one."""
+    scene, problem, config, pool, _ = pool_and_scene
+    s = solve_mod.settings(scene, generations=10, cluster_seed=8)
+    best = ga.take(pool, 8)
+    key = jax.random.key(2)
+    cluster = solve_mod.cluster
+    every, costs = cluster.fold_plans_jit(
+        key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
+    )
+    costs = np.asarray(costs)
+    finite = np.flatnonzero(np.isfinite(costs))
+    assert finite.size >= 3
+    cheapest = np.sort(finite[np.argsort(costs[finite])[:2]])
+    plans, polished = solve_mod._fold_plans(key, problem, config, best, s, 2)
+    assert plans.tour.shape[0] == polished.tour.shape[0] == 2
+    for leaf, full in zip(plans, every, strict=True):
+        np.testing.assert_array_equal(np.asarray(leaf), np.asarray(full)[cheapest])
+    assert (np.asarray(polished.tour) == np.asarray(best.tour)).all()
+    plans, _ = solve_mod._fold_plans(key, problem, config, best, s, 100)
+    assert plans.tour.shape[0] == finite.size
