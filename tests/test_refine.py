@@ -123,26 +123,31 @@ def test_refine_rejects_bad_options(scene3):
 def test_exact_checker_guards_acceptance(configs, monkeypatch):
     """A refined plan the exact checker says collides is refused; the GA's plan is kept."""
     scene = load_scene(configs / "scene1.toml")
-    real = solve_mod.verify
-    calls = []
+    real_verify, real_choose = solve_mod.verify, solve_mod.choose
+    state = {"chosen": False, "refused": 0}
+
+    def choose_then_refuse(*args):
+        out = real_choose(*args)  # checks as many candidates as it needs, all truthfully
+        state["chosen"] = True
+        return out
 
     def verify_refusing_refined(scene_, plan):
-        check = real(scene_, plan)
-        calls.append(plan)
-        if len(calls) > 1 and monkeypatch_state["refuse"]:
+        check = real_verify(scene_, plan)
+        if state["chosen"]:  # after the choice: the refined plan's check
+            state["refused"] += 1
             return dataclasses.replace(check, collision_free=False)
         return check
 
-    monkeypatch_state = {"refuse": False}
     kwargs = dict(seed=0, population=40, generations=20, variant="ga+refine")
     sol = solve_mod.solve(scene, **kwargs)
     assert sol.ga_result is not None and sol.result.variant == "ga+refine"
     if not sol.ga_result.collision_free:
         pytest.skip("the GA found no collision-free plan at this size")
     monkeypatch.setattr(solve_mod, "verify", verify_refusing_refined)
-    monkeypatch_state["refuse"] = True
+    monkeypatch.setattr(solve_mod, "choose", choose_then_refuse)
     guarded = solve_mod.solve(scene, **kwargs)
-    # The last verify call is the refined plan's; it was refused, so the GA's plan stands.
+    # The refined plan's check was refused, so the GA's plan stands.
+    assert state["refused"] == 1
     assert guarded.result.refinement.startswith("rejected")
     assert guarded.result.collision_free
     assert guarded.result.tour == guarded.ga_result.tour
