@@ -10,8 +10,10 @@ cluster seed on a fixed tour (`_with_cluster_seed`: the DP's SEED_PLANS cheapest
 the run's best). With `[ga] polish = K` (the default 16) the K fastest distinct candidates are
 refined by gradient (`polish`) before the choice, and each run's before its cluster seed; before
 the final polish, rounds of the DP on the best candidate so far (up to FINAL_DP_ROUNDS) give
-FINAL_DP_PLANS cycles each, polished, that join the candidates (`_with_dp_plans`); the refined
-ones join the candidates, and the exact checker decides as for any other.
+FINAL_DP_PLANS cycles each, polished, that join the candidates (`_with_dp_plans`), with the
+first round's cheapest cycle in every fold signature (FINAL_FOLD_PLANS, `_fold_plans`: one
+posture family each), polished too; the refined ones join the candidates, and the exact
+checker decides as for any other.
 """
 
 from __future__ import annotations
