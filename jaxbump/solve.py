@@ -499,6 +499,10 @@ FINAL_DP_GAIN = 5e-3
 # sessions 14-15): Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
 # 5.568 / 6.125 -> 5.535 / 5.869 s, none of the 20 worse by more than 0.02%; +10-20 s a solve.
 FINAL_FOLD_PLANS = True
+# Fold plans from this many keys (other coherent candidates and detours each): what the polish
+# makes of a family's plan depends on them. Offline on session 15's Scene II pools (README
+# "Session 15"), two keys: worst seed 4.363 -> 4.144 s, median unchanged, +15-25 s a solve.
+FINAL_FOLD_KEYS = 1
 # The same fold plans, polished, seed every cluster-seeded run after the first too
 # (`_with_cluster_seed`), so that the run's generations finish the posture families the polish
 # starts, instead of only the final polish.
@@ -524,7 +528,10 @@ def _with_dp_plans(key, problem, config: ga.GAConfig, pool: ga.Chromosome, s: Se
         polished = polish(problem, config, plans, FINAL_DP_PLANS, _polish_steps(s))
         pool = _joined(pool, polished)
         if i == 0 and FINAL_FOLD_PLANS:
-            pool = _with_fold_plans(jax.random.fold_in(key, 99), problem, config, pool, best, s)
+            key_fold = jax.random.fold_in(key, 99)
+            for j in range(FINAL_FOLD_KEYS):  # j = 0: session 15's plans
+                key_j = key_fold if j == 0 else jax.random.fold_in(key_fold, j)
+                pool = _with_fold_plans(key_j, problem, config, pool, best, s)
         if i + 1 == FINAL_DP_ROUNDS:
             break  # no round after this one: nothing to compare for
         rows = _joined(ga.as_rows(best), polished)
