@@ -464,13 +464,11 @@ def _with_cluster_seed(key, problem, config: ga.GAConfig, state, s: Settings, to
     ]
     planned, _ = min(plans, key=lambda p: float(p[1][0]))  # the first of equals
     tour = planned.tour[0]
-    on_it = ga.as_rows(state.best._replace(tour=tour))
-    seeds = _joined(planned, on_it)
+    moved = state.best._replace(tour=tour)
+    seeds = _joined(planned, ga.as_rows(moved))
     room = s.population - seeds.tour.shape[0]
     if SEED_FOLD_PLANS and room > 0:
-        folds = _fold_plans(
-            jax.random.fold_in(key_plan, 99), problem, config, ga.take(on_it, 0), s, room
-        )
+        folds = _fold_plans(jax.random.fold_in(key_plan, 99), problem, config, moved, s, room)
         if folds is not None:
             seeds = _joined(seeds, folds[1])
     return seeds, tour
