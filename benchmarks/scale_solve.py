@@ -8,7 +8,7 @@ M)` (4 convex obstacles, every task point with a collision-free configuration, w
 shipped scenes) is solved with the default settings (`jaxbump solve SCENE`, no option), each
 in a process of its own so that its peak RSS is its own. Recorded: wall time (compilation
 included, an empty compilation cache: `--no-cache`), peak RSS, XLA's estimate of the memory one
-compiled chunk of generations needs (`ga.memory_needed`), generations run, the cycle time,
+compiled chunk of generations needs (`memory.memory_needed`), generations run, the cycle time,
 and the exact checker's verdict (collision-free, max position error). OUT gets scale.csv (a
 row a solve, written as it goes) and scale.png (wall time and peak RSS against M, one line per n).
 Nothing in the code changes with M or n: the scene file is all that differs.
@@ -44,12 +44,13 @@ import json, resource, sys, time
 start = time.perf_counter()
 from jaxbump import cache
 cache.disable()
-from jaxbump import ga, load_scene
+from jaxbump import load_scene, memory
 from jaxbump.problem import make_problem
-from jaxbump.solve import config_of, settings, solve
+from jaxbump.settings import config_of, of_scene
+from jaxbump.solver import solve
 scene = load_scene(sys.argv[1])
-s = settings(scene)
-need = ga.memory_needed(make_problem(scene), config_of(scene, s), 25)
+s = of_scene(scene)
+need = memory.memory_needed(make_problem(scene), config_of(scene, s), 25)
 sol = solve(scene)
 r = sol.result
 print(json.dumps({

@@ -26,7 +26,7 @@ from jaxbump import ga
 from jaxbump.geometry import point_in_polygon, polygon_boundary_distance
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene, parse_scene
-from jaxbump.solve import config_of, settings
+from jaxbump.settings import config_of, of_scene, params_of
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,10 +84,10 @@ def make_scene(base_scene, num_joints: int, tasks: np.ndarray):
 
 def time_run(scene, population: int, generations: int, seed: int = 0):
     """(compile_s, run_s) of one GA run of exactly `generations` generations."""
-    s = settings(scene, population=population)
+    s = of_scene(scene, population=population)
     config = config_of(scene, s)
     problem = make_problem(scene)
-    params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, generations)
+    params = params_of(s, horizon=generations)
     chunk = 20
     key = jax.random.key(seed)
     start = time.perf_counter()

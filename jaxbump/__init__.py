@@ -17,7 +17,7 @@ from jaxbump.objective import Terms, cycle_time, energy, flatness, position_erro
 from jaxbump.problem import Plan, Problem, make_problem
 from jaxbump.result import Result, ResultError, load_result
 from jaxbump.scene import Scene, SceneError, load_scene, parse_scene
-from jaxbump.solve import solve
+from jaxbump.solver import solve
 from jaxbump.surface import surface_height
 
 _cache.enable_default()

@@ -20,10 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump import cache, ga
+from jaxbump import cache, evaluation, ga
+from jaxbump import settings as settings_lib
 from jaxbump.problem import make_problem
 from jaxbump.scene import Scene
-from jaxbump.solve import config_of, settings
 
 NATIVE_MISSING = "not run: numba is not installed (pip install 'jaxbump[bench]')"
 
@@ -71,17 +71,16 @@ def bench(
     `devices`: the population sharded over this many devices (ga.GAConfig.devices).
     `compile_s` is warm when the persistent compilation cache (jaxbump/cache.py) already holds
     the programs; `compilation_cache` says which cache was in use (None: off)."""
-    s = settings(
+    s, config, _ = settings_lib.resolve(
         scene,
+        devices=devices,
         population=population,
         preset=preset,
         motion_samples=motion_samples,
         islands=islands,
     )
-    config = config_of(scene, s)._replace(devices=devices)
-    ga.check_config(config)
     problem = make_problem(scene)
-    params = ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, 10**9)
+    params = settings_lib.params_of(s, horizon=10**9)
     never = jnp.int32(2**30)
     key = jax.random.key(seed)
 
@@ -98,7 +97,7 @@ def bench(
         length=generations,
     ).compile()
     evaluate = (
-        jax.jit(ga.population_energy, static_argnames="config")
+        jax.jit(evaluation.population_energy, static_argnames="config")
         .lower(problem, shape.population, config)
         .compile()
     )

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbump import history as history_lib
 from jaxbump.chromosome import Chromosome
 from jaxbump.ga import GAState
 
@@ -60,9 +61,6 @@ class Checkpoint(NamedTuple):
     history: dict
     generations: int
     elapsed_s: float
-
-
-HISTORY_FIELDS = ("run", "wall_s", "best_energy", "mean_energy", "cycle_time")
 
 
 def fingerprint(problem, settings, tour=None) -> str:
@@ -100,7 +98,7 @@ def _arrays(ck: Checkpoint) -> dict[str, np.ndarray]:
     out["key"] = np.asarray(jax.random.key_data(ck.key))
     for field in Chromosome._fields:
         out[f"candidates.{field}"] = np.asarray(getattr(ck.candidates, field))
-    for field in HISTORY_FIELDS:
+    for field in history_lib.FIELDS:
         out[f"history.{field}"] = np.asarray(ck.history[field])
     return out
 
@@ -291,7 +289,7 @@ def load(folder, *, problem, settings, template: GAState, tour=None) -> Checkpoi
     k = 0 if cand is None or cand.ndim != 2 else cand.shape[0]
     candidates = chromosome("candidates", t.population, leading=k)
     history = {}
-    for field in HISTORY_FIELDS:
+    for field in history_lib.FIELDS:
         if f"history.{field}" not in arrays:
             fail(f"missing array 'history.{field}'", npz)
         history[field] = arrays[f"history.{field}"]

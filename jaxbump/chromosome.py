@@ -69,6 +69,20 @@ def decode(problem: Problem, chrom: Chromosome, encoding: str) -> Plan:
     return Plan(chrom.tour, task, inter)
 
 
+def search_terms(problem: Problem, chrom: Chromosome, config) -> tuple[jax.Array, jax.Array]:
+    """(E, violation) of one chromosome as the search sees it (objective.search_terms of its
+    decoded plan): what the GA (ga.GAConfig) and the gradient refinement
+    (gradient.RefineConfig) minimize. `config`: anything with `encoding`, `motion_samples` and
+    `violation_price`. NaN becomes +inf so it never wins."""
+    plan = decode(problem, chrom, config.encoding)
+    return objective.search_terms(problem, plan, config.motion_samples, config.violation_price)
+
+
+def search_energy(problem: Problem, chrom: Chromosome, config) -> jax.Array:
+    """E alone (`search_terms`)."""
+    return search_terms(problem, chrom, config)[0]
+
+
 def task_genes_by_tour_position(chrom: Chromosome, encoding: str) -> jax.Array:
     """(M,) index into `chrom.task` of the configuration used at each tour position."""
     if encoding == "paper":
@@ -185,3 +199,14 @@ def with_flat_angles(chrom: Chromosome, genes) -> Chromosome:
     return chrom._replace(
         task=genes[:split].reshape(chrom.task.shape), inter=genes[split:].reshape(chrom.inter.shape)
     )
+
+
+def take(tree, idx):
+    """Index the leading (population) axis of every leaf."""
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def as_rows(tree):
+    """One individual (or any pytree) as a stack of one: a leading axis of length 1 on every
+    leaf, the inverse of `take(stack, 0)`."""
+    return jax.tree_util.tree_map(lambda x: x[None], tree)

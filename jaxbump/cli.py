@@ -9,12 +9,15 @@ import sys
 from pathlib import Path
 
 from jaxbump import cache
+from jaxbump import history as history_lib
 from jaxbump.checker import SolutionError
 from jaxbump.checkpoint import CheckpointError
-from jaxbump.ga import ConfigError, MemoryNeeded
+from jaxbump.guard import ObjectiveError
+from jaxbump.history import HistoryError
+from jaxbump.memory import MemoryNeeded
 from jaxbump.result import ResultError, load_result, write_atomic
 from jaxbump.scene import SceneError, load_scene
-from jaxbump.solve import ObjectiveError
+from jaxbump.settings import ConfigError
 from jaxbump.sweep import SweepError
 
 # Exit codes: 0 a collision-free plan; 1 a numerical or internal failure; 2 bad input (scene,
@@ -36,7 +39,7 @@ class MissedTasks(RuntimeError):
 
 def _solve(args) -> int:
     from jaxbump import export, plot
-    from jaxbump.solve import solve
+    from jaxbump.solver import solve
 
     scene = load_scene(args.scene)
     out = Path(args.out)
@@ -65,7 +68,7 @@ def _solve(args) -> int:
         write_atomic(trajectory, export.to_csv(export.trajectory(scene, sol.result)))
     elif trajectory.exists():
         trajectory.unlink()  # an earlier run's trajectory must not pass for this result's
-    write_atomic(out / "history.csv", history_csv(sol.history))
+    write_atomic(out / "history.csv", history_lib.to_csv(sol.history))
     import matplotlib.pyplot as plt
 
     for name, fig in (
@@ -117,42 +120,6 @@ def _solve(args) -> int:
     return 0
 
 
-HISTORY_COLUMNS = ("generation", "run", "wall_s", "best_energy", "mean_energy", "cycle_time")
-
-
-def history_csv(history) -> str:
-    """The per-generation History as CSV (read back by `jaxbump plot` for convergence.png)."""
-    lines = [",".join(HISTORY_COLUMNS)]
-    for i in range(len(history.best_energy)):
-        lines.append(
-            f"{i + 1},{int(history.run[i])},{history.wall_s[i]:.4f},{history.best_energy[i]:.9g},"
-            f"{history.mean_energy[i]:.9g},{history.cycle_time[i]:.9g}"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def read_history(path):
-    """history.csv back into a solve.History; raises OptionError on a malformed file."""
-    import numpy as np
-
-    from jaxbump.solve import History
-
-    try:
-        rows = Path(path).read_text().strip().splitlines()
-        if rows[0].split(",") != list(HISTORY_COLUMNS):
-            raise ValueError("unexpected header")
-        data = np.array([[float(x) for x in r.split(",")] for r in rows[1:]]).reshape(-1, 6)
-    except (OSError, ValueError, IndexError) as err:
-        raise OptionError(f"{path}: not a jaxbump history.csv: {err}") from None
-    return History(
-        wall_s=data[:, 2],
-        run=data[:, 1].astype(int),
-        best_energy=data[:, 3],
-        mean_energy=data[:, 4],
-        cycle_time=data[:, 5],
-    )
-
-
 def _plot(args) -> int:
     import matplotlib
 
@@ -178,7 +145,7 @@ def _plot(args) -> int:
         ("tour.png", lambda: plot.tour(scene, result)),
     ]
     if history_path.is_file():
-        history = read_history(history_path)
+        history = history_lib.read_csv(history_path)
         figures.append(("convergence.png", lambda: plot.convergence(history)))
     elif args.history:
         raise OptionError(f"--history: {history_path}: no such file")
@@ -274,17 +241,14 @@ class OptionError(ValueError):
 
 
 def parse_seeds(text: str) -> list[int]:
-    """'0-9' or '0,3,5' (or a mix: '0-2,7') to a list of seeds."""
-    seeds = []
+    """--seeds: the seed grammar of jaxbump.settings (OptionError when malformed)."""
+    from jaxbump.settings import SeedError
+    from jaxbump.settings import parse_seeds as parse
+
     try:
-        for part in text.split(","):
-            a, sep, b = part.strip().partition("-")
-            seeds += list(range(int(a), int(b) + 1)) if sep else [int(a)]
-    except ValueError:
-        raise OptionError(f"--seeds: expected e.g. 0-9 or 0,3,5, got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise OptionError(f"--seeds: expected non-negative seeds, got {text!r}")
-    return seeds
+        return parse(text)
+    except SeedError as err:
+        raise OptionError(f"--seeds: {err}") from None
 
 
 def _compare(args) -> int:
@@ -580,6 +544,7 @@ def main(argv=None) -> int:
         SolutionError,
         ExportError,
         OptionError,
+        HistoryError,
         CheckpointError,
         MemoryNeeded,
         ConfigError,

@@ -31,7 +31,6 @@ COLUMNS = (
     "time_to_ga_final_s",
     "refinement",
 )
-COLORS = {"ga": "tab:blue", "ga+refine": "tab:orange", "memetic": "tab:green"}
 
 
 def _time_to_reach(history, target: float) -> float:
@@ -71,7 +70,7 @@ def compare(
     """Run the variants over the seeds; write out/compare.csv and out/compare.png; return the
     rows (dicts with COLUMNS) and, in each, "history" (the run's History, not written).
     `overrides`: any other [ga] key, for every solve (e.g. runs=1 for a quick look)."""
-    from jaxbump.solve import solve
+    from jaxbump.solver import solve
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -160,65 +159,8 @@ def _plot(rows, out: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    variants = list(dict.fromkeys(r["variant"] for r in rows))
-    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
-    panels = (
-        ("cycle_time", "cycle time (s)", False),
-        ("max_position_error", "max position error (world units)", True),
-        ("wall_time_s", "wall time (s)", False),
-    )
-    for ax, (key, label, log) in zip(axes[0], panels, strict=True):
-        for i, v in enumerate(variants):
-            ys = [r[key] for r in rows if r["variant"] == v]
-            ax.scatter(
-                np.full(len(ys), i) + np.linspace(-0.15, 0.15, len(ys)),
-                ys,
-                color=COLORS.get(v),
-                alpha=0.8,
-            )
-            ax.hlines(np.median(ys), i - 0.3, i + 0.3, color="k", lw=1)
-        ax.set_xticks(range(len(variants)), variants)
-        ax.set_ylabel(label)
-        if log:
-            ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-    ax = axes[1, 0]
-    rates = [np.mean([r["collision_free"] for r in rows if r["variant"] == v]) for v in variants]
-    ax.bar(range(len(variants)), rates, color=[COLORS.get(v) for v in variants])
-    ax.set_xticks(range(len(variants)), variants)
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("collision-free share of seeds (exact check)")
-    ax.grid(alpha=0.3, axis="y")
-    ax = axes[1, 1]
-    for v in variants:
-        if v == "ga+refine":
-            continue  # its GA curve is the ga curve; the refinement is one final step
-        for j, r in enumerate(rr for rr in rows if rr["variant"] == v):
-            h = r["history"]
-            ax.plot(
-                h.wall_s, h.best_energy, color=COLORS.get(v), alpha=0.6, label=v if j == 0 else None
-            )
-    for r in rows:
-        if r["variant"] == "ga+refine":
-            ax.scatter(
-                r["wall_time_s"],
-                r["objective"],
-                color=COLORS["ga+refine"],
-                marker="x",
-                label="ga+refine (final, eq. 9)",
-            )
-    handles, labels = ax.get_legend_handles_labels()
-    uniq = dict(zip(labels, handles, strict=True))
-    ax.legend(uniq.values(), uniq.keys())
-    ax.set_xlabel("wall time (s), compilation included")
-    ax.set_ylabel("best search E")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    axes[1, 2].axis("off")
-    axes[1, 2].text(
-        0, 0.5, format_table(rows).replace("  ", " "), family="monospace", fontsize=7, va="center"
-    )
-    fig.suptitle("GA variants over seeds")
-    fig.tight_layout()
+    from jaxbump import plot
+
+    fig = plot.compare(rows, format_table(rows))
     fig.savefig(out / "compare.png", dpi=100)
     plt.close(fig)

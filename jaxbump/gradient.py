@@ -22,7 +22,7 @@ Joint limits are kept by projection: after every step the genes are clipped into
 (wrapped for continuous joints).
 
 What is reported is never the surrogate: every step the true search energy (eq. 9, plus the
-Flat of the moves when motion_samples > 0, as ga.search_energy) of the projected genes is
+Flat of the moves when motion_samples > 0, as chromosome.search_energy) of the projected genes is
 evaluated, and the best iterate by that measure is returned (the start included, so a
 refinement never makes E worse).
 """
@@ -129,7 +129,7 @@ def snap(problem: Problem, chrom: Chromosome, encoding: str) -> Chromosome:
         problem.joint_lo,
         problem.joint_hi,
     )
-    step = jnp.mod(solved - old + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+    step = kinematics.shorter_way(solved - old)
     nearest = jnp.clip(old + step, problem.joint_lo, problem.joint_hi)
     fixed = jnp.where(problem.continuous, solved, nearest)
     return chrom._replace(task=chrom.task.at[slots].set(fixed))
@@ -166,12 +166,6 @@ def surrogate_energy(
         motion = objective.motion_flatness(problem, plan, config.motion_samples, shift)
         e = e + w_flat * motion
     return e
-
-
-def true_energy(problem: Problem, chrom: Chromosome, config: RefineConfig) -> jax.Array:
-    """The search energy the GA uses (ga.search_energy), NaN as +inf."""
-    plan = chrom_lib.decode(problem, chrom, config.encoding)
-    return objective.search_terms(problem, plan, config.motion_samples, config.violation_price)[0]
 
 
 def _tip_misses(problem: Problem, plan: Plan) -> jax.Array:
@@ -244,13 +238,13 @@ def refine_one(problem: Problem, chrom: Chromosome, config: RefineConfig) -> Ref
         task = jnp.where(off[:, None], previous[0], current.task)
         current = current._replace(task=task)
         params = (current.task, current.inter)
-        e = true_energy(problem, current, config)
+        e = chrom_lib.search_energy(problem, current, config)
         better = (e < best_e) & (_misses(problem, current, config) <= max_miss)
         best = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), current, best)
         return (params, opt_state, best, jnp.where(better, e, best_e)), e
 
-    start_e = true_energy(problem, start, config)
-    given_e = true_energy(problem, chrom, config)
+    start_e = chrom_lib.search_energy(problem, start, config)
+    given_e = chrom_lib.search_energy(problem, chrom, config)
     # The chromosome as given competes too: snapping can cost E (a tip moved onto its point).
     first = jax.tree_util.tree_map(lambda a, b: jnp.where(given_e <= start_e, a, b), chrom, start)
     first_e = jnp.minimum(given_e, start_e)

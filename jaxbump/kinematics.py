@@ -46,6 +46,13 @@ def wrap_angle(x, lo):
     return lo + jnp.mod(x - lo, TWO_PI)
 
 
+def shorter_way(delta):
+    """A joint displacement moved by whole turns into [-pi, pi): the shorter way round, as a
+    continuous joint turns (eq. 6). (The exact checker and the test oracle keep NumPy copies of
+    their own, apart from the JAX code by design.)"""
+    return jnp.mod(delta + jnp.pi, TWO_PI) - jnp.pi
+
+
 def _arccos(x):
     """arccos on [-1, 1] with a finite gradient everywhere (0 at the ends, where arccos' is
     infinite): the same values, and no NaN in jax.grad through a stretched or folded arm."""

@@ -206,7 +206,7 @@ class NativePeer:
 
     def search_energy(self, tour, task, inter, encoding="keyed", motion_samples=0, **kw):
         """(P,) float32 search energies of a population (leading axis P); `violation_price`
-        as in ga.search_terms (0: the paper's w2)."""
+        as in chromosome.search_terms (0: the paper's w2)."""
         if encoding not in ("paper", "keyed"):
             raise ValueError(f"unknown encoding {encoding!r}")
         price = float(kw.pop("violation_price", 0.0))

@@ -4,7 +4,7 @@ population, no JAX. It is the peer `jaxbump bench` times against, and an oracle 
 
 Same chromosome (tour, task, inter; "paper" or "keyed" encoding, chromosome.py), same terms
 (eqs. 5-9, plus the Flat of `motion_samples` configurations inside every move, weighted by w2,
-as ga.search_energy adds). Written from the paper and the README conventions, not from the
+as chromosome.search_energy adds). Written from the paper and the README conventions, not from the
 JAX code: the B-spline basis is the Cox-de Boor triangle (The NURBS Book, A2.2) vectorized over
 points, on the clamped uniform knot vector; lengths in world units, converted to the unit square
 only where the surface is read and D is measured.

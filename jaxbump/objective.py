@@ -15,8 +15,6 @@ import jax.numpy as jnp
 from jaxbump import kinematics, surface
 from jaxbump.problem import Plan, Problem
 
-PI = jnp.pi
-
 
 class Terms(NamedTuple):
     """The terms of E for one plan (all scalars).
@@ -46,7 +44,7 @@ def joint_delta(a, b, continuous) -> jax.Array:
     [-pi, pi).
     """
     delta = b - a
-    wrapped = jnp.mod(delta + PI, 2.0 * PI) - PI
+    wrapped = kinematics.shorter_way(delta)
     return jnp.where(continuous, wrapped, delta)
 
 
@@ -146,7 +144,7 @@ def motion_flatness(problem: Problem, plan: Plan, num_samples: int, shift=None) 
 
 
 def search_terms(problem: Problem, plan: Plan, motion_samples: int, violation_price: float):
-    """(E, violation) of one plan as the search (ga.search_terms, gradient.true_energy) sees it.
+    """(E, violation) of one plan as the search (chromosome.search_terms) sees it.
 
     E is eq. 9 plus the Flat of `motion_samples` configurations inside every move, Flat weighed
     by `flat_weight` instead of w2 when violation_price > 0; the violation is the Flat part

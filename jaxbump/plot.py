@@ -1,4 +1,5 @@
-"""Matplotlib figures of a scene and a result. Every function returns a Figure."""
+"""Matplotlib figures: a scene and a result, a solve's convergence, and the comparisons of
+`jaxbump compare` and `jaxbump sweep`. Every function returns a Figure (or draws on `ax`)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import numpy as np
 from matplotlib.patches import Polygon
 
 import jaxbump.checker as verify_lib
+
+VARIANT_COLORS = {"ga": "tab:blue", "ga+refine": "tab:orange", "memetic": "tab:green"}
 
 
 def _workspace_axes(scene, ax=None):
@@ -259,3 +262,119 @@ def animate(scene, result, path, *, fps: int = 20, frames: int = 160, dwell: flo
     anim.save(str(path), writer=PillowWriter(fps=fps))
     plt.close(fig)
     return len(times)
+
+
+def compare(rows, table: str):
+    """`jaxbump compare`: per variant over seeds, the cycle time, position error and wall time
+    (median as a bar), the collision-free share, E against wall time, and `table`."""
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
+    panels = (
+        ("cycle_time", "cycle time (s)", False),
+        ("max_position_error", "max position error (world units)", True),
+        ("wall_time_s", "wall time (s)", False),
+    )
+    for ax, (key, label, log) in zip(axes[0], panels, strict=True):
+        for i, v in enumerate(variants):
+            ys = [r[key] for r in rows if r["variant"] == v]
+            ax.scatter(
+                np.full(len(ys), i) + np.linspace(-0.15, 0.15, len(ys)),
+                ys,
+                color=VARIANT_COLORS.get(v),
+                alpha=0.8,
+            )
+            ax.hlines(np.median(ys), i - 0.3, i + 0.3, color="k", lw=1)
+        ax.set_xticks(range(len(variants)), variants)
+        ax.set_ylabel(label)
+        if log:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    ax = axes[1, 0]
+    rates = [np.mean([r["collision_free"] for r in rows if r["variant"] == v]) for v in variants]
+    ax.bar(range(len(variants)), rates, color=[VARIANT_COLORS.get(v) for v in variants])
+    ax.set_xticks(range(len(variants)), variants)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("collision-free share of seeds (exact check)")
+    ax.grid(alpha=0.3, axis="y")
+    ax = axes[1, 1]
+    for v in variants:
+        if v == "ga+refine":
+            continue  # its GA curve is the ga curve; the refinement is one final step
+        for j, r in enumerate(rr for rr in rows if rr["variant"] == v):
+            h = r["history"]
+            ax.plot(
+                h.wall_s,
+                h.best_energy,
+                color=VARIANT_COLORS.get(v),
+                alpha=0.6,
+                label=v if j == 0 else None,
+            )
+    for r in rows:
+        if r["variant"] == "ga+refine":
+            ax.scatter(
+                r["wall_time_s"],
+                r["objective"],
+                color=VARIANT_COLORS["ga+refine"],
+                marker="x",
+                label="ga+refine (final, eq. 9)",
+            )
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles, strict=True))
+    ax.legend(uniq.values(), uniq.keys())
+    ax.set_xlabel("wall time (s), compilation included")
+    ax.set_ylabel("best search E")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    axes[1, 2].axis("off")
+    axes[1, 2].text(0, 0.5, table.replace("  ", " "), family="monospace", fontsize=7, va="center")
+    fig.suptitle("GA variants over seeds")
+    fig.tight_layout()
+    return fig
+
+
+def sweep(rows: list[dict]):
+    """`jaxbump sweep`: one panel per scene, every run's cycle time against its rates (filled:
+    collision-free by the exact checker, hollow: collides), the median of the feasible runs as
+    a bar."""
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(
+        1, len(scenes), figsize=(max(4.5, 1.2 * _num_rates(rows)) * len(scenes), 4), squeeze=False
+    )
+    for ax, scene in zip(axes[0], scenes, strict=True):
+        mine = [r for r in rows if r["scene"] == scene]
+        combos = list(
+            dict.fromkeys(
+                (r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) for r in mine
+            )
+        )
+        for i, combo in enumerate(combos):
+            group = [
+                r
+                for r in mine
+                if (r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) == combo
+            ]
+            jitter = np.linspace(-0.15, 0.15, len(group)) if len(group) > 1 else [0.0]
+            for dx, r in zip(jitter, group, strict=True):
+                ax.scatter(
+                    i + dx,
+                    r["cycle_time"],
+                    s=30,
+                    color="C0",
+                    facecolors="C0" if r["feasible"] else "none",
+                    zorder=3,
+                )
+            ok = [r["cycle_time"] for r in group if r["feasible"]]
+            if ok:
+                ax.hlines(np.median(ok), i - 0.3, i + 0.3, color="C3", lw=2, zorder=2)
+        ax.set_xticks(range(len(combos)))
+        ax.set_xticklabels([f"pc {c:g}\npm {m:g}\nσ {g:g}" for c, m, g in combos], fontsize=8)
+        ax.set_title(scene)
+        ax.set_ylabel("cycle time (s)")
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("sweep: cycle time per run (filled: collision-free; red: median of those)")
+    fig.tight_layout()
+    return fig
+
+
+def _num_rates(rows) -> int:
+    return len({(r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) for r in rows})

@@ -201,14 +201,14 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
     },
     "ga": {
         "population": (integer(2, 10_000_000), 300),
-        "generations": (integer(1, 10_000_000), None),  # the preset's (jaxbump.ga.PRESETS)
+        "generations": (integer(1, 10_000_000), None),  # the preset's (jaxbump.settings.PRESETS)
         "stall_generations": (integer(1, 10_000_000), 100),
         "crossover_rate": (number(0.0, 1.0), 0.75),
         "mutation_rate": (number(0.0, 1.0), 0.035),
         "seeding_fraction": (number(0.0, 1.0), 0.1),
         "runs": (integer(1, 1000), 3),
         "seed": (integer(0, 2**31 - 1), 0),
-        # Beyond the paper (jaxbump.ga.PRESETS gives each preset's values for these).
+        # Beyond the paper (jaxbump.settings.PRESETS gives each preset's values for these).
         "preset": (choice("default", "paper"), "default"),
         "encoding": (choice("keyed", "paper"), None),
         "elitism": (integer(0), None),
@@ -304,8 +304,9 @@ class Scene:
         return "\n".join(lines)
 
 
-# The keys a [ga] table may hold.
-GA_KEYS = frozenset(_SCHEMA["ga"])
+# The keys a [ga] table may hold (GA_FIELDS: in the schema's order).
+GA_FIELDS = tuple(_SCHEMA["ga"])
+GA_KEYS = frozenset(GA_FIELDS)
 
 
 def check_ga_table(table: dict, source: str, label: str = "ga.") -> dict:

@@ -8,7 +8,7 @@ one shape and whose settings give one static GAConfig form a batch: its GA is `g
 `ga.chunk_generations` vmapped over the runs (problems, keys, rates and generation limits are
 traced, so they batch), one compiled program per batch whatever the number of seeds and rates.
 A run that terminates early idles (no-op steps) until its batch is done. The candidates of
-every run are then checked by the exact checker as in `solve.choose`.
+every run are then checked by the exact checker as in `candidates.choose`.
 
     scenes = ["../configs/scene1.toml"]   # paths relative to the spec file
     seeds = [0, 1]                        # or "0-9"
@@ -38,20 +38,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump import ga
+from jaxbump import ga, memory
+from jaxbump import settings as settings_lib
+from jaxbump.candidates import NUM_CANDIDATES, choose
+from jaxbump.guard import check_objective
 from jaxbump.problem import make_problem
 from jaxbump.result import write_atomic
+from jaxbump.runs import start_tours
 from jaxbump.scene import Scene, SceneError, check_ga_table, load_scene
-from jaxbump.solve import (
-    NUM_CANDIDATES,
-    check_objective,
-    choose,
-    config_of,
-    make_result,
-    memetic_info,
-    settings,
-    start_tours,
-)
+from jaxbump.solver import make_result, memetic_info
 
 RATES = ("crossover_rate", "mutation_rate", "mutation_sigma")
 COLUMNS = (
@@ -108,12 +103,10 @@ def load_spec(path) -> SweepSpec:
 
 def _seeds(value, fail) -> tuple[int, ...]:
     if isinstance(value, str):
-        from jaxbump.cli import OptionError, parse_seeds
-
         try:
-            return tuple(parse_seeds(value))
-        except OptionError as err:
-            fail(str(err).removeprefix("--seeds: "))
+            return tuple(settings_lib.parse_seeds(value))
+        except settings_lib.SeedError as err:
+            fail(str(err))
     if not isinstance(value, list) or not value:
         fail("expected a non-empty list of integers or a range like '0-9'")
     for v in value:
@@ -206,8 +199,8 @@ def runs_of(spec: SweepSpec) -> list[RunSpec]:
     return out
 
 
-def _settings(run: RunSpec, spec: SweepSpec):
-    return settings(run.scene, **spec.ga, seed=run.seed, **run.rates)
+def _resolved(run: RunSpec, spec: SweepSpec) -> settings_lib.Resolved:
+    return settings_lib.resolve(run.scene, **spec.ga, seed=run.seed, **run.rates)
 
 
 def _shape_key(problem) -> tuple:
@@ -219,9 +212,7 @@ def batches(spec: SweepSpec) -> list[list[RunSpec]]:
     the same static settings (GAConfig, runs, seeding), at most spec.batch runs each."""
     groups: dict = {}
     for run in runs_of(spec):
-        s = _settings(run, spec)
-        config = config_of(run.scene, s)
-        ga.check_config(config)
+        s, config, _ = _resolved(run, spec)
         key = (_shape_key(make_problem(run.scene)), config, s.runs, s.seeding_fraction)
         groups.setdefault(key, []).append(run)
     out = []
@@ -259,13 +250,13 @@ def _check_memory(states, problems, params, limits, config, chunk, size):
     """MemoryNeeded before any generation when the batch's compiled chunk would not fit."""
     lowered = chunk_batch.lower(states, problems, params, *limits, config=config, length=chunk)
     m = lowered.compile().memory_analysis()
-    have = ga.available_memory()
+    have = memory.available_memory()
     if m is None or have is None:
         return
-    need = ga.program_bytes(m)
+    need = memory.program_bytes(m)
     if need > 0.9 * have:
         gib = 2.0**30
-        raise ga.MemoryNeeded(
+        raise memory.MemoryNeeded(
             f"a sweep batch of {size} runs x population {config.population} needs about "
             f"{need / gib:.1f} GiB (XLA's estimate) and {have / gib:.1f} GiB are available: "
             "set batch = N in the spec to run fewer runs per program"
@@ -279,9 +270,9 @@ def _next_keys(keys):
 
 
 def _batch_inputs(runs: list[RunSpec], spec: SweepSpec):
-    sets = [_settings(r, spec) for r in runs]
-    config = config_of(runs[0].scene, sets[0])
-    ga.check_config(config)
+    resolved = [_resolved(r, spec) for r in runs]
+    sets = [r.settings for r in resolved]
+    config = resolved[0].config
     problems = _stack([make_problem(r.scene) for r in runs])
     keys = jax.vmap(jax.random.key)(jnp.asarray([s.seed for s in sets], jnp.int32))
     return sets, config, problems, keys
@@ -295,7 +286,7 @@ def initial_states(runs: list[RunSpec], spec: SweepSpec) -> ga.GAState:
 
 def _starts(runs, sets, run: int):
     """(runs, M) start tours of a batch's `run`-th GA run, as solve draws them
-    (solve.start_tours)."""
+    (runs.start_tours)."""
     return jnp.stack(
         [start_tours(r.scene, s)[min(run, 1)] for r, s in zip(runs, sets, strict=True)]
     )
@@ -306,12 +297,7 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     start = time.perf_counter()
     sets, config, problems, keys = _batch_inputs(runs, spec)
     s0 = sets[0]
-    params = _stack(
-        [
-            ga.make_params(s.crossover_rate, s.mutation_rate, s.mutation_sigma, s.generations)
-            for s in sets
-        ]
-    )
+    params = _stack([settings_lib.params_of(s) for s in sets])
     max_gen = jnp.asarray([s.generations for s in sets], jnp.int32)
     max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
     num_seeds = int(s0.seeding_fraction * s0.population)
@@ -405,7 +391,9 @@ def write_summary(out, rows: list[dict]) -> list[dict]:
     write_atomic(out / "sweep.csv", to_csv(rows))
     import matplotlib.pyplot as plt
 
-    fig = plot_sweep(rows)
+    from jaxbump import plot
+
+    fig = plot.sweep(rows)
     fig.savefig(out / "sweep.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return rows
@@ -413,7 +401,8 @@ def write_summary(out, rows: list[dict]) -> list[dict]:
 
 def total_generations(spec: SweepSpec, groups) -> int:
     """Generations of every batch's GA runs, for a progress bar."""
-    return sum(_settings(b[0], spec).generations * _settings(b[0], spec).runs for b in groups)
+    first = [_resolved(b[0], spec).settings for b in groups]
+    return sum(s.generations * s.runs for s in first)
 
 
 def sweep(spec: SweepSpec, out, *, progress: bool = False, chunk: int = 25) -> list[dict]:
@@ -429,7 +418,7 @@ def sweep(spec: SweepSpec, out, *, progress: bool = False, chunk: int = 25) -> l
         )
     rows, done = [], 0
     for number, runs in enumerate(groups):
-        s0 = _settings(runs[0], spec)
+        s0 = _resolved(runs[0], spec).settings
 
         def on_chunk(run, generation, done=done, s0=s0, number=number, runs=runs):
             bar.n = done + run * s0.generations + int(generation.max())
@@ -476,52 +465,3 @@ def summary(rows: list[dict]) -> list[dict]:
             }
         )
     return out
-
-
-def plot_sweep(rows: list[dict]):
-    """One panel per scene: every run's cycle time against its rates (filled: collision-free
-    by the exact checker, hollow: collides), the median of the feasible runs as a bar."""
-    import matplotlib.pyplot as plt
-
-    scenes = list(dict.fromkeys(r["scene"] for r in rows))
-    fig, axes = plt.subplots(
-        1, len(scenes), figsize=(max(4.5, 1.2 * _num_rates(rows)) * len(scenes), 4), squeeze=False
-    )
-    for ax, scene in zip(axes[0], scenes, strict=True):
-        mine = [r for r in rows if r["scene"] == scene]
-        combos = list(
-            dict.fromkeys(
-                (r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) for r in mine
-            )
-        )
-        for i, combo in enumerate(combos):
-            group = [
-                r
-                for r in mine
-                if (r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) == combo
-            ]
-            jitter = np.linspace(-0.15, 0.15, len(group)) if len(group) > 1 else [0.0]
-            for dx, r in zip(jitter, group, strict=True):
-                ax.scatter(
-                    i + dx,
-                    r["cycle_time"],
-                    s=30,
-                    color="C0",
-                    facecolors="C0" if r["feasible"] else "none",
-                    zorder=3,
-                )
-            ok = [r["cycle_time"] for r in group if r["feasible"]]
-            if ok:
-                ax.hlines(np.median(ok), i - 0.3, i + 0.3, color="C3", lw=2, zorder=2)
-        ax.set_xticks(range(len(combos)))
-        ax.set_xticklabels([f"pc {c:g}\npm {m:g}\nσ {g:g}" for c, m, g in combos], fontsize=8)
-        ax.set_title(scene)
-        ax.set_ylabel("cycle time (s)")
-        ax.grid(axis="y", alpha=0.3)
-    fig.suptitle("sweep: cycle time per run (filled: collision-free; red: median of those)")
-    fig.tight_layout()
-    return fig
-
-
-def _num_rates(rows) -> int:
-    return len({(r["crossover_rate"], r["mutation_rate"], r["mutation_sigma"]) for r in rows})

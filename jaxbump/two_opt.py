@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import objective
+from jaxbump import kinematics, objective
 from jaxbump.chromosome import Chromosome
 from jaxbump.problem import Problem
 
@@ -41,7 +41,7 @@ def leg_times(problem: Problem, chrom: Chromosome) -> jax.Array:
 def direct_times(problem: Problem, task: jax.Array) -> jax.Array:
     """(M, M) s: direct move time between the task configurations (keyed, by task id)."""
     d = task[None, :, :] - task[:, None, :]
-    wrapped = jnp.mod(d + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+    wrapped = kinematics.shorter_way(d)
     d = jnp.where(problem.continuous, wrapped, d)
     return jnp.max(jnp.abs(d) / problem.joint_velocity, axis=-1)
 

@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 from jaxbump import checkpoint, ga, load_scene
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
-from jaxbump.solve import config_of
-from jaxbump.solve import settings as solve_settings
+from jaxbump.settings import config_of
+from jaxbump.settings import of_scene as solve_settings
 
 FLAGS = ["--population", "40", "--generations", "150", "--seed", "4", "--quiet"]
 

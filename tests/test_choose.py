@@ -1,10 +1,8 @@
-"""`solve.choose`, the plan a solve returns from its candidates, against an oracle that shares
+"""`candidates.choose`, the plan a solve returns from its candidates, against an oracle that shares
 none of its code: shapely for collisions, NumPy for the cycle time (eq. 6-7) and the tip
 positions, brute force over the pool."""
 
 from __future__ import annotations
-
-import importlib
 
 import jax
 import jax.numpy as jnp
@@ -12,12 +10,12 @@ import numpy as np
 import pytest
 from collision_oracle import arm_points, collides
 
-from jaxbump import ga, load_scene
+from jaxbump import candidates, constraint, evaluation, ga, load_scene
+from jaxbump import chromosome as chrom_lib
+from jaxbump import settings as settings_lib
 from jaxbump.checker import POSITION_TOLERANCE
 from jaxbump.chromosome import decode
 from jaxbump.problem import make_problem
-
-solve_mod = importlib.import_module("jaxbump.solve")
 
 
 def _oracle(scene, plan):
@@ -47,7 +45,7 @@ def pool_and_scene(configs):
     pool = jax.jit(lambda k: ga.init(k, problem, config).population)(jax.random.key(0))
     pool = pool._replace(task=pool.task.at[:8].add(0.4))
     plans = jax.jit(jax.vmap(lambda c: decode(problem, c, "keyed")))(pool)
-    facts = [_oracle(scene, ga.take(plans, i)) for i in range(48)]
+    facts = [_oracle(scene, chrom_lib.take(plans, i)) for i in range(48)]
     return scene, problem, config, pool, facts
 
 
@@ -57,7 +55,7 @@ def test_choose_returns_the_fastest_collision_free_candidate_on_the_task_points(
     fastest = min((t, i) for i, (free, on, t) in enumerate(facts) if free and on)[1]
     # and one that stands still in the fastest feasible candidate's first pose: collision-free,
     # cycle time 0, on one task point only
-    still = ga.take(pool, fastest)
+    still = chrom_lib.take(pool, fastest)
     still = still._replace(
         task=jnp.broadcast_to(still.task[still.tour[0]], still.task.shape),
         inter=jnp.zeros_like(still.inter),
@@ -70,7 +68,7 @@ def test_choose_returns_the_fastest_collision_free_candidate_on_the_task_points(
     assert len(feasible) >= 2, "too few feasible candidates: pick another key"
     assert any(not free for free, _, t in facts if t < min(feasible))
     assert any(free and not on for free, on, t in facts if t < min(feasible))
-    plan, check, index = solve_mod.choose(scene, problem, config, pool)
+    plan, check, index = candidates.choose(scene, problem, config, pool)
     assert check.collision_free
     free, on, time = facts[int(index)]
     assert free and on
@@ -81,10 +79,10 @@ def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(poo
     scene, problem, config, pool, facts = pool_and_scene
     colliding = np.array([i for i, (free, _, _) in enumerate(facts) if not free])
     assert len(colliding) >= 2
-    sub = ga.take(pool, colliding)
-    energy, violation = jax.jit(ga.population_terms, static_argnums=2)(problem, sub, config)
-    first = int(np.argmin(np.asarray(ga.order_key(energy, violation, config))))
-    _, check, index = solve_mod.choose(scene, problem, config, sub)
+    sub = chrom_lib.take(pool, colliding)
+    energy, violation = jax.jit(evaluation.population_terms, static_argnums=2)(problem, sub, config)
+    first = int(np.argmin(np.asarray(constraint.order_key(energy, violation, config))))
+    _, check, index = candidates.choose(scene, problem, config, sub)
     assert not check.collision_free
     assert int(index) == first
 
@@ -94,32 +92,33 @@ def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(p
     k = 4
     # a duplicate of the fastest clear candidate: polished once, not twice
     energy, violation = (
-        np.asarray(x) for x in jax.jit(ga.population_terms, static_argnums=2)(problem, pool, config)
+        np.asarray(x)
+        for x in jax.jit(evaluation.population_terms, static_argnums=2)(problem, pool, config)
     )
     times = np.array([t for _, _, t in facts])  # the oracle's (NumPy) cycle times
-    clear = violation <= solve_mod.POLISH_VIOLATION
+    clear = violation <= candidates.POLISH_VIOLATION
     assert clear.sum() > k and (~clear).any() and (times[~clear] < times[clear].max()).any()
     expected = [int(i) for i in np.argsort(np.where(clear, times, np.inf))[:k]]
     doubled = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[expected[0]][None]]), pool)
-    out = solve_mod.polish(problem, config, doubled, k, steps=25)
+    out = candidates.polish(problem, config, doubled, k, steps=25)
     size = doubled.tour.shape[0]
     assert out.tour.shape[0] == size + k
     for leaf, given in zip(out, doubled, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
-    refined = ga.take(out, jnp.arange(size, size + k))
+    refined = chrom_lib.take(out, jnp.arange(size, size + k))
     np.testing.assert_array_equal(np.asarray(refined.tour), np.asarray(pool.tour)[expected])
     # k not a multiple of POLISH_BATCH: k rows come back, the first batch the same as above
-    six = solve_mod.polish(problem, config, doubled, 6, steps=25)
-    assert solve_mod.POLISH_BATCH == 4 and six.tour.shape[0] == size + 6
+    six = candidates.polish(problem, config, doubled, 6, steps=25)
+    assert candidates.POLISH_BATCH == 4 and six.tour.shape[0] == size + 6
     for a, b in zip(six, out, strict=True):
         np.testing.assert_array_equal(np.asarray(a[: size + k]), np.asarray(b))
-    e_new, _ = jax.jit(ga.population_terms, static_argnums=2)(problem, refined, config)
+    e_new, _ = jax.jit(evaluation.population_terms, static_argnums=2)(problem, refined, config)
     # the refinement returns its best iterate by the true search energy, the start included
     assert np.all(np.asarray(e_new) <= energy[expected] * (1 + 1e-6))
     assert np.any(np.asarray(e_new) < energy[expected])
     tips = np.asarray(jax.vmap(lambda c: decode(problem, c, "keyed").task_configs)(refined))
     for chrom_tips, start in zip(arm_tips(scene, tips), expected, strict=True):
-        start_plan = decode(problem, ga.take(pool, start), "keyed")
+        start_plan = decode(problem, chrom_lib.take(pool, start), "keyed")
         start_miss = np.linalg.norm(
             arm_tips(scene, np.asarray(start_plan.task_configs)[None])[0]
             - scene.tasks[np.asarray(start_plan.tour)],
@@ -139,19 +138,19 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     candidate's tour and the same plans polished: every tip on its point (the oracle's
     kinematics), the polished ones at or below their starts by the search energy."""
     scene, problem, config, pool, _ = pool_and_scene
-    monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 3)
-    monkeypatch.setattr(solve_mod, "FINAL_DP_ROUNDS", 1)
-    monkeypatch.setattr(solve_mod, "FINAL_FOLD_PLANS", False)
-    s = solve_mod.settings(scene, generations=10, cluster_seed=8)  # polish: the short steps
-    out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, pool, s)
+    monkeypatch.setattr(candidates, "FINAL_DP_PLANS", 3)
+    monkeypatch.setattr(candidates, "FINAL_DP_ROUNDS", 1)
+    monkeypatch.setattr(candidates, "FINAL_FOLD_PLANS", False)
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)  # polish: the short steps
+    out = candidates.with_dp_plans(jax.random.key(1), problem, config, pool, s)
     size = pool.tour.shape[0]
     assert out.tour.shape[0] == size + 6
     for leaf, given in zip(out, pool, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
-    terms = jax.jit(ga.population_terms, static_argnums=2)
+    terms = jax.jit(evaluation.population_terms, static_argnums=2)
     energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
-    best = int(np.argmin(np.asarray(ga.order_key(energy, violation, config))))
-    new = ga.take(out, jnp.arange(size, size + 6))
+    best = int(np.argmin(np.asarray(constraint.order_key(energy, violation, config))))
+    new = chrom_lib.take(out, jnp.arange(size, size + 6))
     assert (np.asarray(new.tour) == np.asarray(pool.tour[best])).all()
     plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(new)
     miss = np.linalg.norm(
@@ -161,8 +160,8 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     assert miss.max() <= 1e-4 * scene.size
     e_new, violation_new = (np.asarray(x) for x in terms(problem, new, config))
     # polish() takes its starts fastest-clear first: the polished row j refines start order[j]
-    times = np.array([_oracle(scene, ga.take(plans, i))[2] for i in range(3)])
-    order = np.lexsort((times, violation_new[:3] > solve_mod.POLISH_VIOLATION))
+    times = np.array([_oracle(scene, chrom_lib.take(plans, i))[2] for i in range(3)])
+    order = np.lexsort((times, violation_new[:3] > candidates.POLISH_VIOLATION))
     np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)
 
 
@@ -172,11 +171,11 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
     that find nothing better. The DP and the polish are stubbed (the DP hands out given rows,
     the polish returns them twice), so only the loop is under test."""
     scene, problem, config, pool, _ = pool_and_scene
-    terms = jax.jit(ga.population_terms, static_argnums=2)
+    terms = jax.jit(evaluation.population_terms, static_argnums=2)
     energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
-    order = np.argsort(np.asarray(ga.order_key(energy, violation, config)), kind="stable")
-    best, worst = ga.take(pool, int(order[0])), ga.take(pool, int(order[-1]))
-    rest = ga.take(pool, jnp.asarray(order[1:]))  # the pool without its best
+    order = np.argsort(np.asarray(constraint.order_key(energy, violation, config)), kind="stable")
+    best, worst = chrom_lib.take(pool, int(order[0])), chrom_lib.take(pool, int(order[-1]))
+    rest = chrom_lib.take(pool, jnp.asarray(order[1:]))  # the pool without its best
     seen = []
 
     def fake_dp(key, problem, chrom, num, motion, detours, top):
@@ -187,23 +186,23 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
     def fake_polish(problem, config, plans, k, steps=0):
         return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:k]]), plans)
 
-    monkeypatch.setattr(solve_mod.cluster, "seed_plans_jit", fake_dp)
-    monkeypatch.setattr(solve_mod, "polish", fake_polish)
-    monkeypatch.setattr(solve_mod, "FINAL_DP_PLANS", 2)
-    monkeypatch.setattr(solve_mod, "FINAL_DP_ROUNDS", 10)
-    monkeypatch.setattr(solve_mod, "FINAL_DP_PATIENCE", 3)
-    monkeypatch.setattr(solve_mod, "FINAL_FOLD_PLANS", False)
-    s = solve_mod.settings(scene, generations=10, cluster_seed=8)
-    out = solve_mod._with_dp_plans(jax.random.key(1), problem, config, rest, s)
+    monkeypatch.setattr(candidates.cluster, "seed_plans_jit", fake_dp)
+    monkeypatch.setattr(candidates, "polish", fake_polish)
+    monkeypatch.setattr(candidates, "FINAL_DP_PLANS", 2)
+    monkeypatch.setattr(candidates, "FINAL_DP_ROUNDS", 10)
+    monkeypatch.setattr(candidates, "FINAL_DP_PATIENCE", 3)
+    monkeypatch.setattr(candidates, "FINAL_FOLD_PLANS", False)
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
+    out = candidates.with_dp_plans(jax.random.key(1), problem, config, rest, s)
     assert len(seen) == 1 + 3  # one round that improves, then three idle ones
     starts = [np.asarray(c.task) for c in seen]
     np.testing.assert_array_equal(starts[0], np.asarray(rest.task[0]))  # the given pool's best
     for later in starts[1:]:
         np.testing.assert_array_equal(later, np.asarray(best.task))  # the better one found
     assert out.tour.shape[0] == rest.tour.shape[0] + 4 * 2 * 2
-    monkeypatch.setattr(solve_mod, "FINAL_DP_PATIENCE", 20)
+    monkeypatch.setattr(candidates, "FINAL_DP_PATIENCE", 20)
     seen.clear()
-    solve_mod._with_dp_plans(jax.random.key(1), problem, config, rest, s)
+    candidates.with_dp_plans(jax.random.key(1), problem, config, rest, s)
     assert len(seen) == 10  # never idle long enough: every round runs
 
 
@@ -212,11 +211,11 @@ def test_fold_plans_join_the_pool_polished(pool_and_scene):
     candidate at every position (cluster.fold_plans) and the same plans polished, all on the
     given chromosome's tour with every tip on its point (the oracle's kinematics)."""
     scene, problem, config, pool, _ = pool_and_scene
-    s = solve_mod.settings(scene, generations=10, cluster_seed=8)
-    best = ga.take(pool, 8)  # on its points (rows 0-7 are moved off theirs)
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
+    best = chrom_lib.take(pool, 8)  # on its points (rows 0-7 are moved off theirs)
     key = jax.random.key(2)
-    out = solve_mod._with_fold_plans(key, problem, config, pool, best, s)
-    cluster = solve_mod.cluster
+    out = candidates.with_fold_plans(key, problem, config, pool, best, s)
+    cluster = candidates.cluster
     _, costs = cluster.fold_plans_jit(
         key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
     )
@@ -225,7 +224,7 @@ def test_fold_plans_join_the_pool_polished(pool_and_scene):
     assert found >= 1 and out.tour.shape[0] == size + 2 * found
     for leaf, given in zip(out, pool, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
-    new = ga.take(out, jnp.arange(size, size + 2 * found))
+    new = chrom_lib.take(out, jnp.arange(size, size + 2 * found))
     assert (np.asarray(new.tour) == np.asarray(best.tour)).all()
     plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(new)
     miss = np.linalg.norm(
@@ -239,10 +238,10 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     """_fold_plans with a limit: the `limit` signatures the DP costs least (of those it found),
     in signature order, each followed by its polished copy; without one, every finite one."""
     scene, problem, config, pool, _ = pool_and_scene
-    s = solve_mod.settings(scene, generations=10, cluster_seed=8)
-    best = ga.take(pool, 8)
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
+    best = chrom_lib.take(pool, 8)
     key = jax.random.key(2)
-    cluster = solve_mod.cluster
+    cluster = candidates.cluster
     every, costs = cluster.fold_plans_jit(
         key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
     )
@@ -250,10 +249,10 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     finite = np.flatnonzero(np.isfinite(costs))
     assert finite.size >= 3
     cheapest = np.sort(finite[np.argsort(costs[finite])[:2]])
-    plans, polished = solve_mod._fold_plans(key, problem, config, best, s, 2)
+    plans, polished = candidates.fold_plans(key, problem, config, best, s, 2)
     assert plans.tour.shape[0] == polished.tour.shape[0] == 2
     for leaf, full in zip(plans, every, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf), np.asarray(full)[cheapest])
     assert (np.asarray(polished.tour) == np.asarray(best.tour)).all()
-    plans, _ = solve_mod._fold_plans(key, problem, config, best, s, 100)
+    plans, _ = candidates.fold_plans(key, problem, config, best, s, 100)
     assert plans.tour.shape[0] == finite.size

@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaxbump import chromosome as chrom_lib
 from jaxbump import cluster, ga, kinematics, load_scene, objective
 from jaxbump.chromosome import decode, random_chromosome, repair
 from jaxbump.problem import make_problem
@@ -92,7 +93,7 @@ def test_leg_costs_add_up_to_the_search_terms(configs):
     time = sum(float(t) for t, _ in legs)
     nodes = float(jnp.sum(objective.config_flatness(problem, task)))
     violation = nodes + sum(float(v) for _, v in legs)
-    _, want_v = ga.search_terms(problem, chrom, config)
+    _, want_v = chrom_lib.search_terms(problem, chrom, config)
     plan = decode(problem, chrom, "keyed")
     assert abs(time - float(objective.cycle_time(problem, plan))) < 1e-4 * time
     assert abs(violation - float(want_v)) <= 1e-5 + 1e-4 * float(want_v)
@@ -113,7 +114,7 @@ def test_improve_is_never_worse_than_its_start(configs):
 
         def dp_cost(c):
             plan = decode(problem, c, "keyed")
-            _, v = ga.search_terms(problem, c, config)
+            _, v = chrom_lib.search_terms(problem, c, config)
             return float(objective.cycle_time(problem, plan)) + price * float(v)
 
         assert dp_cost(new) <= dp_cost(chrom) * (1 + 1e-5) + 1e-3
@@ -204,7 +205,7 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         np.testing.assert_allclose(tips, problem.tasks[plan.tour], atol=1e-5)
         # the DP's cost is the search's own (time, violation) of the seed
         config = ga.GAConfig(population=2, num_intermediate=r, motion_samples=4)
-        _, v = ga.search_terms(problem, seeded, config)
+        _, v = chrom_lib.search_terms(problem, seeded, config)
         want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
         assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
 
@@ -225,7 +226,7 @@ def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b[0]))
     first = []
     for i in range(5):
-        p = decode(problem, ga.take(plans, i), "keyed")
+        p = decode(problem, chrom_lib.take(plans, i), "keyed")
         np.testing.assert_array_equal(np.asarray(p.tour), np.asarray(chrom.tour))
         tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
             p.task_configs
@@ -278,7 +279,7 @@ def test_fold_plans_are_the_cheapest_cycle_of_every_signature(configs):
             continue
         cost, x = best[s]
         np.testing.assert_allclose(costs[s], cost, rtol=1e-5)
-        p = decode(problem, ga.take(plans, s), "keyed")
+        p = decode(problem, chrom_lib.take(plans, s), "keyed")
         np.testing.assert_array_equal(np.asarray(p.tour), np.asarray(chrom.tour))
         chosen = cands[np.arange(m), list(x)]
         np.testing.assert_allclose(np.asarray(p.task_configs), chosen, atol=1e-6)

@@ -15,11 +15,11 @@ from collision_oracle import collides
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import ga, generate, load_scene, operators, solve
+from jaxbump import constraint, ga, generate, load_scene, operators, solve
 from jaxbump.problem import make_problem
 from jaxbump.scene import parse_scene
 
-TOL = ga.FEASIBLE_VIOLATION
+TOL = constraint.FEASIBLE_VIOLATION
 DEB = ga.GAConfig(population=8, num_intermediate=2, constraint="deb")
 
 # (no subnormals: XLA on the CPU flushes them to zero, so they tie with 0)
@@ -38,7 +38,7 @@ def _arrays(rows):
 @given(pairs)
 def test_order_key_ranks_feasible_by_energy_then_infeasible_by_violation(rows):
     e, v = _arrays(rows)
-    order = np.argsort(np.asarray(ga.order_key(e, v, DEB)))
+    order = np.argsort(np.asarray(constraint.order_key(e, v, DEB)))
     e, v = np.asarray(e), np.asarray(v)
     feasible = v[order] <= TOL
     # every feasible one before every infeasible one
@@ -49,14 +49,14 @@ def test_order_key_ranks_feasible_by_energy_then_infeasible_by_violation(rows):
     assert np.all(np.diff(v[i]) >= 0)
     # `better` agrees with the order
     a, b = order[0], order[-1]
-    assert not bool(ga.better(e[b], v[b], e[a], v[a], DEB))
+    assert not bool(constraint.better(e[b], v[b], e[a], v[a], DEB))
 
 
 @settings(max_examples=40, deadline=None)
 @given(pairs, st.integers(0, 2**31 - 1))
 def test_tournament_never_prefers_an_infeasible_entrant(rows, seed):
     e, v = _arrays(rows)
-    fitness = ga.fitness_of(e, v, DEB)
+    fitness = constraint.fitness_of(e, v, DEB)
     key = jax.random.key(seed)
     winners = np.asarray(operators.tournament_selection(key, fitness, 16, 3))
     entrants = np.asarray(jax.random.randint(key, (16, 3), 0, len(rows)))
@@ -66,8 +66,8 @@ def test_tournament_never_prefers_an_infeasible_entrant(rows, seed):
             assert v[w] <= TOL
 
 
-@pytest.mark.parametrize("constraint", ["deb", "penalty"])
-def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(configs, constraint):
+@pytest.mark.parametrize("rule", ["deb", "penalty"])
+def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(configs, rule):
     problem = make_problem(load_scene(configs / "scene1.toml"))
     config = ga.GAConfig(
         population=16,
@@ -75,18 +75,18 @@ def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(confi
         elitism=2,
         motion_samples=0,
         two_opt=0,
-        constraint=constraint,
+        constraint=rule,
     )
     state = jax.jit(ga.init, static_argnums=2)(jax.random.key(0), problem, config)
     energy = jnp.linspace(0.01, 0.02, 16).at[3].set(100.0)
     violation = jnp.full(16, 0.5).at[3].set(0.0)
     state = state._replace(
-        energy=energy, violation=violation, fitness=ga.fitness_of(energy, violation, config)
+        energy=energy, violation=violation, fitness=constraint.fitness_of(energy, violation, config)
     )
     new, _ = jax.jit(ga.step, static_argnums=3)(state, problem, ga.make_params(), config)
     kept = np.any((np.asarray(new.energy) == 100.0) & (np.asarray(new.violation) == 0.0))
     # Deb: the only feasible parent is an elite; the penalty keeps the two lowest E instead
-    assert kept == (constraint == "deb")
+    assert kept == (rule == "deb")
 
 
 def _without_weights(text: str) -> str:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, load_scene, solve
+from jaxbump import ga, load_scene, memory, solve
 from jaxbump.checker import verify
 from jaxbump.problem import make_problem
 
@@ -52,7 +52,7 @@ def test_population_stays_valid(scene1, preset):
         assert np.all(np.asarray(state.population.task) >= 0)
         assert np.all(np.asarray(state.population.task) <= 2 * np.pi + 1e-6)
     # best_energy is the minimum ever seen and matches a re-evaluation of `best`
-    e = ga.search_energy(problem, state.best, config)
+    e = chrom_lib.search_energy(problem, state.best, config)
     assert float(e) == pytest.approx(float(state.best_energy), rel=1e-6)
     assert float(state.best_energy) <= float(np.min(state.energy)) + 1e-7
 
@@ -125,7 +125,9 @@ def test_seeding_puts_seeds_first(scene1):
     plain = ga.init_jit(jax.random.key(3), problem, config).population
     tour = jnp.arange(scene1.num_tasks, dtype=jnp.int32)[::-1]
     for k, start in ((2, tour), (4, None), (0, tour)):
-        got = ga.init_jit(jax.random.key(3), problem, config, ga.take(seeds, jnp.arange(k)), start)
+        got = ga.init_jit(
+            jax.random.key(3), problem, config, chrom_lib.take(seeds, jnp.arange(k)), start
+        )
         for a, b, c in zip(got.population, seeds, plain, strict=True):
             np.testing.assert_array_equal(np.asarray(a[:k]), np.asarray(b[:k]))
             if c.dtype != jnp.int32 or start is None:
@@ -248,7 +250,7 @@ def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys):
     has; the CLI says it in one line (exit 2)."""
     from jaxbump.cli import main
 
-    monkeypatch.setattr(ga, "available_memory", lambda: 2**20)  # 1 MiB
+    monkeypatch.setattr(memory, "available_memory", lambda: 2**20)  # 1 MiB
     scene = str(configs / "scene1.toml")
     code = main(["solve", scene, "--out", "unused", "--population", "60", "--generations", "60"])
     err = capsys.readouterr().err.strip()
@@ -256,6 +258,6 @@ def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys):
     assert "population 60 needs about" in err and "GiB are available" in err
     problem = make_problem(load_scene(configs / "scene1.toml"))
     config = ga.GAConfig(population=60, num_intermediate=2)
-    small = ga.memory_needed(problem, config, 25)
-    large = ga.memory_needed(problem, config._replace(population=6000), 25)
+    small = memory.memory_needed(problem, config, 25)
+    large = memory.memory_needed(problem, config._replace(population=6000), 25)
     assert 0 < small < large

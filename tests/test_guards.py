@@ -8,7 +8,8 @@ import pytest
 
 from jaxbump import load_scene, objective
 from jaxbump.cli import main
-from jaxbump.solve import ObjectiveError, solve
+from jaxbump.guard import ObjectiveError
+from jaxbump.solver import solve
 
 PLAIN = "\nmotion_samples = 0\ntwo_opt = 0\nruns = 1\n"
 

@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbump import ga, load_result, load_scene, verify
+from jaxbump import ga, islands, load_result, load_scene, verify
 from jaxbump.problem import make_problem
-from jaxbump.solve import solve
+from jaxbump.solver import solve
 
 jit_step = jax.jit(ga.step, static_argnames="config")
 
@@ -42,7 +42,7 @@ def test_parents_come_from_their_own_island(selection):
     config = ga.GAConfig(population=60, num_intermediate=1, islands=4, selection=selection)
     fitness = jax.random.uniform(jax.random.key(1), (60,))
     for seed in range(5):
-        parents = np.asarray(ga._select(jax.random.key(seed), fitness, 16, config))
+        parents = np.asarray(islands.select(jax.random.key(seed), fitness, 16, config))
         assert parents.shape == (4, 16)
         for i, row in enumerate(parents):
             assert np.all((row >= 15 * i) & (row < 15 * (i + 1)))
@@ -72,7 +72,7 @@ def test_migration_moves_the_best_of_each_island_to_the_next(scene1):
     state = ga.init_jit(jax.random.key(3), problem, config)
     children, energy, fitness = state.population, state.energy, state.fitness
     due = state._replace(generation=jnp.int32(4))  # generation 4 -> 5: a migration
-    moved = ga._migrate(children, energy, fitness, due, config)
+    moved = islands.migrate(children, energy, fitness, due, config)
     e, e2 = np.asarray(energy), np.asarray(moved[1])
     rows, rows2 = _rows(children), _rows(moved[0])
     for i in range(3):
@@ -85,7 +85,9 @@ def test_migration_moves_the_best_of_each_island_to_the_next(scene1):
         rest = sorted(set(range(dst.start, dst.stop)) - set(worst))
         assert [rows2[j] for j in rest] == [rows[j] for j in rest]
     np.testing.assert_array_equal(np.asarray(moved[2])[:], np.where(e2 > 0, 1 / e2, 0))
-    quiet = ga._migrate(children, energy, fitness, state._replace(generation=jnp.int32(5)), config)
+    quiet = islands.migrate(
+        children, energy, fitness, state._replace(generation=jnp.int32(5)), config
+    )
     assert _rows(quiet[0]) == rows  # not a migration generation: nothing moves
 
 
@@ -110,7 +112,7 @@ import jax
 from jaxbump import ga, load_scene
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
-from jaxbump.solve import config_of, settings
+from jaxbump.settings import config_of, of_scene
 
 scene_path, out = sys.argv[1], sys.argv[2]
 small = ["--population", "64", "--generations", "20", "--runs", "1", "--quiet"]
@@ -120,7 +122,7 @@ codes = [
           *small]),
 ]
 scene = load_scene(scene_path)
-config = config_of(scene, settings(scene, population=64))._replace(devices=2)
+config = config_of(scene, of_scene(scene, population=64), devices=2)
 state = ga.init_jit(jax.random.key(0), make_problem(scene), config)
 print(json.dumps({
     "codes": codes,

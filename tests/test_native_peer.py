@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_numpy_peer import numpy_peer, peer_scene
 
-from jaxbump import ga
+from jaxbump import evaluation, ga
 from jaxbump.chromosome import Chromosome
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene
@@ -32,7 +32,7 @@ def test_native_peer_equals_jax_search_energy(configs, name, encoding, motion_sa
         motion_samples=motion_samples,
     )
     population = Chromosome(jnp.asarray(tour), jnp.asarray(task), jnp.asarray(inter))
-    ours = jax.jit(ga.evaluate_population, static_argnames="config")(
+    ours = jax.jit(evaluation.evaluate_population, static_argnames="config")(
         make_problem(scene), population, config
     )
     native = native_peer.NativePeer(scene).search_energy(

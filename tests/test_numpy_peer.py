@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import NdBSpline
 
-from jaxbump import ga, numpy_peer
+from jaxbump import chromosome as chrom_lib
+from jaxbump import evaluation, ga, numpy_peer
 from jaxbump.chromosome import Chromosome
 from jaxbump.problem import make_problem
 from jaxbump.scene import load_scene, parse_scene
@@ -79,7 +80,9 @@ def test_jax_search_energy_equals_numpy_peer(configs, name, encoding, motion_sam
     )
     problem = make_problem(scene)
     population = Chromosome(jnp.asarray(tour), jnp.asarray(task), jnp.asarray(inter))
-    ours = jax.jit(ga.evaluate_population, static_argnames="config")(problem, population, config)
+    ours = jax.jit(evaluation.evaluate_population, static_argnames="config")(
+        problem, population, config
+    )
     theirs = peer.terms(
         tour, task, inter, encoding, motion_samples, config.violation_price
     ).search_energy
@@ -90,13 +93,15 @@ def test_batched_evaluation_equals_vmap(configs):
     """Populations above EVAL_BATCH go through lax.map over batches: same numbers as a vmap."""
     scene = load_scene(configs / "scene1.toml")
     peer = numpy_peer.Peer(scene)
-    size = ga.EVAL_BATCH + 77  # not a multiple of the batch
+    size = evaluation.EVAL_BATCH + 77  # not a multiple of the batch
     tour, task, inter = numpy_peer.random_population(peer, size, scene.intermediate, "keyed")
     config = ga.GAConfig(population=size, num_intermediate=scene.intermediate)
     problem = make_problem(scene)
     population = Chromosome(jnp.asarray(tour), jnp.asarray(task), jnp.asarray(inter))
-    batched = jax.jit(ga.evaluate_population, static_argnames="config")(problem, population, config)
-    plain = jax.jit(jax.vmap(lambda c: ga.search_energy(problem, c, config)))(population)
+    batched = jax.jit(evaluation.evaluate_population, static_argnames="config")(
+        problem, population, config
+    )
+    plain = jax.jit(jax.vmap(lambda c: chrom_lib.search_energy(problem, c, config)))(population)
     np.testing.assert_allclose(batched, plain, rtol=1e-6)
     np.testing.assert_allclose(
         batched,

@@ -1,7 +1,6 @@
 """Gradient refinement (jaxbump.refine, module jaxbump.gradient) and the variants."""
 
 import dataclasses
-import importlib
 import json
 from functools import partial
 
@@ -11,13 +10,11 @@ import numpy as np
 import pytest
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, gradient
+from jaxbump import ga, gradient, solver
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
 from jaxbump.result import load_result
 from jaxbump.scene import load_scene
-
-solve_mod = importlib.import_module("jaxbump.solve")  # the package exports solve() by this name
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +47,7 @@ def test_surrogate_gradient_matches_finite_differences(scene3):
     misses = jax.jit(jax.vmap(lambda c: gradient._misses(problem, c, config)))(pop)
     elbows = np.sin(np.asarray(pop.task)[:, :, -1])  # keyed: task configurations by id
     smooth = (np.asarray(misses) < 1e-6) & np.all(np.abs(elbows) > 0.2, axis=1)
-    chrom = ga.take(pop, int(np.argmax(smooth)))
+    chrom = chrom_lib.take(pop, int(np.argmax(smooth)))
     assert smooth.any()
 
     @jax.jit
@@ -80,7 +77,7 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
     from jaxbump import objective
 
     problem = make_problem(scene3)
-    chrom = ga.take(repaired(problem, scene3, 2), 0)
+    chrom = chrom_lib.take(repaired(problem, scene3, 2), 0)
     plan = jax.jit(chrom_lib.decode, static_argnums=2)(problem, chrom, "keyed")
     tc = float(jax.jit(objective.cycle_time)(problem, plan))
     moves = scene3.num_tasks * (1 + scene3.intermediate)
@@ -101,7 +98,7 @@ def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     assert np.all(np.asarray(out.energy) <= np.asarray(out.start_energy))
     assert np.all(np.asarray(out.energy) < 0.999 * np.asarray(out.start_energy))
     # The energy reported is the true one of the chromosome returned, not the surrogate.
-    again = jax.jit(jax.vmap(lambda c: gradient.true_energy(problem, c, config)))(out.chromosome)
+    again = jax.jit(jax.vmap(lambda c: chrom_lib.search_energy(problem, c, config)))(out.chromosome)
     np.testing.assert_allclose(again, out.energy, rtol=1e-6)
     # Limits kept, tips still on their points.
     plans = jax.jit(jax.vmap(lambda c: chrom_lib.decode(problem, c, "keyed")))(out.chromosome)
@@ -123,7 +120,7 @@ def test_refine_rejects_bad_options(scene3):
 def test_exact_checker_guards_acceptance(configs, monkeypatch):
     """A refined plan the exact checker says collides is refused; the GA's plan is kept."""
     scene = load_scene(configs / "scene1.toml")
-    real_verify, real_choose = solve_mod.verify, solve_mod.choose
+    real_verify, real_choose = solver.verify, solver.choose
     state = {"chosen": False, "refused": 0}
 
     def choose_then_refuse(*args):
@@ -139,13 +136,13 @@ def test_exact_checker_guards_acceptance(configs, monkeypatch):
         return check
 
     kwargs = dict(seed=0, population=40, generations=20, variant="ga+refine")
-    sol = solve_mod.solve(scene, **kwargs)
+    sol = solver.solve(scene, **kwargs)
     assert sol.ga_result is not None and sol.result.variant == "ga+refine"
     if not sol.ga_result.collision_free:
         pytest.skip("the GA found no collision-free plan at this size")
-    monkeypatch.setattr(solve_mod, "verify", verify_refusing_refined)
-    monkeypatch.setattr(solve_mod, "choose", choose_then_refuse)
-    guarded = solve_mod.solve(scene, **kwargs)
+    monkeypatch.setattr(solver, "verify", verify_refusing_refined)
+    monkeypatch.setattr(solver, "choose", choose_then_refuse)
+    guarded = solver.solve(scene, **kwargs)
     # The refined plan's check was refused, so the GA's plan stands.
     assert state["refused"] == 1
     assert guarded.result.refinement.startswith("rejected")

@@ -11,7 +11,8 @@ from jaxbump import ga, load_result, load_scene, verify
 from jaxbump import sweep as sweep_lib
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
-from jaxbump.solve import config_of, start_tours
+from jaxbump.runs import start_tours
+from jaxbump.settings import config_of
 
 SMALL = "[ga]\npopulation = 64\ngenerations = 20\nstall_generations = 20\nruns = 1\n"
 

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, generate, load_scene, objective, two_opt
+from jaxbump import generate, load_scene, objective, two_opt, variation
 from jaxbump.problem import make_problem
 
 
@@ -95,8 +95,8 @@ def test_elbow_flip_mirrors_the_last_joint():
     lo = jnp.array([0.0, 0.0])
     hi = jnp.array([2 * np.pi, 2 * np.pi])
     task = jnp.array([[0.3, 1.0], [0.5, 5.0]])
-    flipped = ga._flip_elbows(jax.random.key(0), task, 1.0, lo, hi)
+    flipped = variation.flip_elbows(jax.random.key(0), task, 1.0, lo, hi)
     np.testing.assert_allclose(flipped[:, 0], task[:, 0])
     np.testing.assert_allclose(flipped[:, 1], [2 * np.pi - 1.0, 2 * np.pi - 5.0], rtol=1e-6)
-    same = ga._flip_elbows(jax.random.key(0), task, 0.0, lo, hi)
+    same = variation.flip_elbows(jax.random.key(0), task, 0.0, lo, hi)
     np.testing.assert_array_equal(same, task)

@@ -1,0 +1,39 @@
+"""The objective must be finite: a plan whose E (or a term of it) is NaN or infinite is an
+error that names the term, never a result (ObjectiveError; the CLI exits 1 with one line)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxbump import objective
+from jaxbump.problem import Plan
+from jaxbump.scene import Scene
+from jaxbump.settings import GAConfig
+
+
+class ObjectiveError(RuntimeError):
+    """The objective of the best plan is NaN or infinite; nothing is written. The message names
+    the term."""
+
+
+def check_objective(scene: Scene, problem, plan: Plan, config: GAConfig, where: str):
+    """Raise ObjectiveError naming every term of E that is not finite for `plan`."""
+    t = objective.terms(problem, plan)
+    values = [
+        ("cycle time tc (eq. 7)", t.cycle_time),
+        ("Flat (eq. 5)", t.flatness),
+        ("position error D (eq. 8)", t.position_error),
+    ]
+    if config.motion_samples:
+        values.append(
+            ("motion Flat", objective.motion_flatness(problem, plan, config.motion_samples))
+        )
+    bad = [f"{name} = {float(v)}" for name, v in values if not np.isfinite(float(v))]
+    if not bad and np.isfinite(float(t.energy)):
+        return
+    if not bad:
+        bad = [f"E (eq. 9) = {float(t.energy)} (the weighted sum overflows)"]
+    raise ObjectiveError(
+        f"{scene.name}: the objective is not finite {where}: {', '.join(bad)}; no result written "
+        "(look for extreme magnitudes in the scene: joint_velocity, link_lengths, size)"
+    )

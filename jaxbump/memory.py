@@ -1,0 +1,76 @@
+"""How much memory a population needs, by XLA's account of the compiled programs, checked
+before any generation runs (MemoryNeeded names what it needs and what is available)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxbump import ga
+from jaxbump.problem import Problem
+from jaxbump.settings import GAConfig, make_params
+
+
+class MemoryNeeded(RuntimeError):
+    """A population too large for this machine's memory; the message names what it needs."""
+
+
+def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=None) -> int:
+    """Bytes one compiled chunk of generations needs: its arguments, outputs and temporaries,
+    by XLA's own account of the compiled program (nothing is allocated to find out, and the
+    compiled chunk is the one `run` then calls, from the compilation cache)."""
+    state = jax.eval_shape(
+        lambda k: ga.init(k, problem, config, None, start_tour), jax.random.key(0)
+    )
+    params = make_params()
+    stats = []
+    for lowered in (
+        ga.lower_init(jax.random.key(0), problem, config, None, start_tour),
+        ga.run_chunk.lower(
+            state, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
+        ),
+    ):
+        m = lowered.compile().memory_analysis()
+        if m is None:
+            return 0
+        stats.append(program_bytes(m))
+    return max(stats)
+
+
+def program_bytes(memory_analysis) -> int:
+    """Bytes a compiled program needs by XLA's account (`Compiled.memory_analysis()`):
+    arguments, outputs and temporaries, less what outputs share with arguments."""
+    m = memory_analysis
+    return (
+        m.argument_size_in_bytes
+        + m.output_size_in_bytes
+        + m.temp_size_in_bytes
+        - m.alias_size_in_bytes
+    )
+
+
+def available_memory() -> int | None:
+    """Bytes the OS says a new allocation can get (Linux MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(problem: Problem, config: GAConfig, chunk: int, start_tour=None) -> int:
+    """Raise MemoryNeeded, before any generation runs, when the compiled chunk needs more than
+    90% of the available memory. Returns the bytes needed."""
+    need = memory_needed(problem, config, chunk, start_tour)
+    have = available_memory()
+    if have is not None and need > 0.9 * have:
+        gib = 2.0**30
+        raise MemoryNeeded(
+            f"population {config.population} needs about {need / gib:.1f} GiB for one compiled "
+            f"chunk of {chunk} generations (XLA's estimate) and {have / gib:.1f} GiB are "
+            "available: use a smaller population"
+        )
+    return need

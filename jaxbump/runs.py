@@ -1,0 +1,208 @@
+"""The successive GA runs of a solve (paper section 5.4), on the host between compiled chunks.
+
+Run k + 1 starts from a random population whose first `seeding_fraction` share is run k's best
+(the best-ever chromosome, then the best of its final population); with `[ga] cluster_seed`
+(the default) it starts instead from a cluster seed on a fixed tour (candidates.
+with_cluster_seed). After every chunk: the history grows (history.py), the progress bar moves
+(progress.py), a non-finite best stops the solve (guard.py), and every `checkpoint_every`
+chunks the loop's state is saved (checkpoint.py), so that `resume` continues exactly.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump import candidates as cand
+from jaxbump import checkpoint as checkpoint_lib
+from jaxbump import chromosome as chrom_lib
+from jaxbump import ga
+from jaxbump import history as history_lib
+from jaxbump import progress as progress_lib
+from jaxbump.chromosome import Chromosome
+from jaxbump.guard import check_objective
+from jaxbump.history import History
+from jaxbump.problem import Problem
+from jaxbump.scene import Scene
+from jaxbump.settings import GAConfig, GAParams, Settings
+
+
+class Job(NamedTuple):
+    """What every run of a solve shares. tour: (M,) int32, 0-based, when the caller fixed it
+    (the GA then searches the configurations only), else None. starts: (first run's, later
+    runs') start tours (`start_tours`; the fixed tour twice when there is one)."""
+
+    scene: Scene
+    problem: Problem
+    settings: Settings
+    config: GAConfig
+    params: GAParams
+    tour: jax.Array | None
+    starts: tuple
+    chunk: int
+
+
+class Runs(NamedTuple):
+    """What the runs leave: the key after them, every run's candidates (NUM_CANDIDATES each,
+    polished ones with them), the history in parts, and the generations run."""
+
+    key: jax.Array
+    candidates: list[Chromosome]
+    history: list[History]
+    generations: int
+    start: float  # time.perf_counter() at the solve's start (earlier by a resumed elapsed time)
+
+
+def start_tours(scene: Scene, s: Settings):
+    """(first run's, later runs') `start_tour` arrays for ga.init: with euclidean_start the
+    first run's population all starts on the shortest Euclidean tour (baseline.euclidean_tour),
+    so the joint search begins where the decoupled one does and goes on from there; later runs
+    (and every run without the option) start on random tours (-1s)."""
+    from jaxbump.baseline import euclidean_tour
+
+    none = jnp.full((scene.num_tasks,), -1, jnp.int32)
+    if not s.euclidean_start:
+        return none, none
+    return jnp.asarray(np.asarray(euclidean_tour(scene)) - 1, jnp.int32), none
+
+
+def job(scene: Scene, problem: Problem, s: Settings, config, params, tour, chunk: int) -> Job:
+    starts = start_tours(scene, s) if tour is None else (tour, tour)
+    return Job(scene, problem, s, config, params, tour, starts, chunk)
+
+
+def fixed_tour_params(params: GAParams) -> GAParams:
+    """The rates with every tour kept (free_tour 0): a fixed tour is a traced parameter, so
+    the runs with and without one share one compiled program."""
+    return params._replace(free_tour=jnp.float32(0.0))
+
+
+def first_params(j: Job) -> GAParams:
+    """The first run's rates (and the retry's): the tour fixed when the caller fixed it."""
+    return j.params if j.tour is None else fixed_tour_params(j.params)
+
+
+def fixed_tour_list(j: Job):
+    return None if j.tour is None else np.asarray(j.tour).tolist()
+
+
+def load_checkpoint(folder, j: Job) -> checkpoint_lib.Checkpoint:
+    """The newest checkpoint in `folder`, checked against this job (checkpoint.load)."""
+    problem, config = j.problem, j.config
+    template = jax.eval_shape(
+        lambda k: ga.init(k, problem, config, None, j.starts[0]), jax.random.key(0)
+    )
+    return checkpoint_lib.load(
+        folder, problem=problem, settings=j.settings, template=template, tour=fixed_tour_list(j)
+    )
+
+
+def stack_candidates(candidates, state):
+    """The finished runs' best individuals as one Chromosome (k,), k = 0 before the first."""
+    if candidates:
+        return cand.joined(*candidates)
+    return chrom_lib.take(chrom_lib.as_rows(state.best), slice(0, 0))
+
+
+def run_all(
+    j: Job, ck=None, *, progress: bool = False, checkpoint=None, checkpoint_every: int = 4
+) -> Runs:
+    """Every run of the settings (from checkpoint `ck`'s run on, when given)."""
+    scene, problem, s, config = j.scene, j.problem, j.settings, j.config
+    tour, fixed_params = j.tour, fixed_tour_params(j.params)
+    fixed = fixed_tour_list(j)
+    key = jax.random.key(s.seed) if ck is None else ck.key
+    first_run = 0 if ck is None else ck.run
+    candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
+    parts = [] if ck is None else [History(**ck.history)]
+    total_generations = 0 if ck is None else ck.generations
+    start = time.perf_counter() - (0.0 if ck is None else ck.elapsed_s)
+    bar = progress_lib.bar(scene, s) if progress else None
+    seeds = None
+    num_seeds = int(s.seeding_fraction * s.population)
+    run_params, run_tour = first_params(j), tour
+    for run in range(first_run, s.runs):
+        resumed = ck is not None and run == ck.run
+        key_run = None
+        if not resumed:
+            key, key_run = jax.random.split(key)
+        state0 = ck.state if resumed else None
+        if resumed and run > 0 and cand.cluster_seeding(s, tour):
+            # the run after a cluster seed keeps the tour it was given (every individual's)
+            run_params, run_tour = fixed_params, ck.state.best.tour
+        bar_update = (
+            None if bar is None else progress_lib.updater(bar, scene, problem, config, run, s)
+        )
+        mark = [0 if state0 is None else int(state0.generation), time.perf_counter() - start, 0]
+
+        def on_chunk(
+            state,
+            metrics,
+            run=run,
+            key=key,
+            mark=mark,
+            bar_update=bar_update,
+            done_before=total_generations,
+        ):
+            now = time.perf_counter() - start
+            parts.append(history_lib.of_chunk(run, metrics, mark[1], now))
+            mark[:] = [int(state.generation), now, mark[2] + 1]
+            if not np.isfinite(float(state.best_energy)):
+                plan = chrom_lib.decode(problem, state.best, config.encoding)
+                where = f"for every individual (run {run + 1}, generation {mark[0]})"
+                check_objective(scene, problem, plan, config, where)
+            if bar_update is not None:
+                bar_update(state, metrics)
+            if checkpoint is not None and mark[2] % checkpoint_every == 0:
+                checkpoint_lib.save(
+                    checkpoint,
+                    checkpoint_lib.Checkpoint(
+                        run=run,
+                        key=key,
+                        state=state,
+                        candidates=stack_candidates(candidates, state),
+                        history=history_lib.joined(parts)._asdict(),
+                        generations=done_before,
+                        elapsed_s=now,
+                    ),
+                    problem=problem,
+                    settings=s,
+                    tour=fixed,
+                )
+
+        state, _ = ga.run(
+            key_run,
+            problem,
+            run_params,
+            config,
+            generations=s.generations,
+            stall_generations=s.stall_generations,
+            chunk=j.chunk,
+            seeds=seeds,
+            on_chunk=on_chunk,
+            state=state0,
+            start_tour=j.starts[min(run, 1)] if run_tour is None else run_tour,
+        )
+        total_generations += int(state.generation)
+        candidates.append(ga.top_individuals(state, cand.NUM_CANDIDATES))
+        if cand.cluster_seeding(s, tour) and run + 1 < s.runs:
+            key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
+            if s.polish and cand.POLISH_BETWEEN_RUNS:
+                k = min(s.polish, cand.POLISH_BETWEEN_RUNS_K)
+                candidates[-1], best = cand.polished_best(
+                    problem, config, candidates[-1], k, cand.polish_steps(s)
+                )
+                state = state._replace(best=best)
+            seeds, run_tour = cand.with_cluster_seed(
+                key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
+            )
+            run_params = fixed_params
+        elif num_seeds > 0 and run + 1 < s.runs:
+            seeds = ga.top_individuals(state, num_seeds)
+    if bar is not None:
+        bar.close()
+    return Runs(key, candidates, parts, total_generations, start)
