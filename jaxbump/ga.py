@@ -41,6 +41,7 @@ __all__ = [
     "Metrics",
     "check_config",
     "chunk_generations",
+    "drive",
     "finished",
     "init",
     "init_inputs",
@@ -369,16 +370,17 @@ def run(
     """
     if state is None:
         state = init_jit(key, problem, config, seeds, start_tour)
-    history = []
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
-    while not bool(finished(state, max_gen, max_stall)):
+
+    def advance(state):
         state, metrics = run_chunk(
             state, problem, params, max_gen, max_stall, config=config, length=chunk
         )
-        metrics = jax.tree_util.tree_map(np.asarray, metrics)
-        history.append(metrics)
-        if on_chunk is not None:
-            on_chunk(state, metrics)
+        return state, jax.tree_util.tree_map(np.asarray, metrics)
+
+    state, history = drive(
+        state, advance, lambda s: bool(finished(s, max_gen, max_stall)), on_chunk
+    )
     if history:
         stacked = Metrics(*(np.concatenate(f) for f in zip(*history, strict=True)))
         active = stacked.active
@@ -386,6 +388,19 @@ def run(
     else:
         stacked = Metrics(*(np.zeros(0) for _ in Metrics._fields))
     return state, stacked
+
+
+def drive(state, advance, done, on_chunk=None):
+    """The host loop of a run, or of a batch of runs (sweep.py): `advance(state) -> (state,
+    metrics)`, one compiled chunk at a time, until `done(state)`; `on_chunk(state, metrics)`
+    after every chunk. Returns (state, the chunks' metrics in order)."""
+    chunks = []
+    while not done(state):
+        state, metrics = advance(state)
+        chunks.append(metrics)
+        if on_chunk is not None:
+            on_chunk(state, metrics)
+    return state, chunks
 
 
 def top_individuals(state: GAState, k: int) -> Chromosome:

@@ -302,17 +302,24 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
     num_seeds = int(s0.seeding_fraction * s0.population)
     seeds, candidates, total = None, [], np.zeros(len(runs), int)
+
+    def advance(s):
+        step = chunk_batch(s, problems, params, max_gen, max_stall, config=config, length=chunk)
+        return step[0], None
+
+    def done(s):
+        return bool(np.all(np.asarray(ga.finished(s, max_gen, max_stall))))
+
     for run in range(s0.runs):
         keys, run_keys = _next_keys(keys)
         states = init_batch(run_keys, problems, seeds, _starts(runs, sets, run), config=config)
         if run == 0:
             _check_memory(states, problems, params, (max_gen, max_stall), config, chunk, len(runs))
-        while not np.all(np.asarray(ga.finished(states, max_gen, max_stall))):
-            states, _ = chunk_batch(
-                states, problems, params, max_gen, max_stall, config=config, length=chunk
-            )
-            if on_chunk is not None:
-                on_chunk(run, np.asarray(states.generation))
+
+        def report(s, _, run=run):
+            on_chunk(run, np.asarray(s.generation))
+
+        states, _ = ga.drive(states, advance, done, None if on_chunk is None else report)
         total += np.asarray(states.generation)
         candidates.append(_top_batch(states, 1))
         if num_seeds > 0 and run + 1 < s0.runs:

@@ -3,6 +3,7 @@ function) form a graph without cycles, and a fresh interpreter imports every mod
 order, leaves first."""
 
 import ast
+import re
 import subprocess
 import sys
 from graphlib import CycleError, TopologicalSorter
@@ -75,3 +76,29 @@ def test_no_module_is_shadowed_by_an_exported_name():
 
     modules = {p.stem for p in PACKAGE.glob("*.py")}
     assert modules & set(jaxbump.__all__) == set()
+
+
+def architecture_groups() -> dict[str, int]:
+    """Module -> its group's rank in docs/architecture.md's module map (first group 0)."""
+    rank, current = {}, -1
+    for line in (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8").splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if not line.startswith("|") or len(cells) < 3 or cells[0] in ("group", "---"):
+            continue
+        if cells[0]:
+            current += 1
+        for name in re.findall(r"`(\w+)`", cells[1]):
+            rank[name] = current
+    return rank
+
+
+def test_the_module_map_names_every_module_and_imports_point_up():
+    """docs/architecture.md matches the code: every module in its map once, and no module
+    imports one from a group below its own."""
+    rank = architecture_groups()
+    graph = import_graph()
+    modules = set(graph) - {"__init__"}
+    assert modules <= set(rank), f"not in docs/architecture.md: {sorted(modules - set(rank))}"
+    assert set(rank) <= modules, f"not modules: {sorted(set(rank) - modules)}"
+    upward = [(m, d) for m in modules for d in graph[m] if rank[d] > rank[m]]
+    assert upward == [], f"imports from a later group of the map: {upward}"
