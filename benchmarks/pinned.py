@@ -11,7 +11,11 @@ it exits 1 on any difference. --small: the test suite's settings (SMALL, a popul
 4 generations, every stage of the default solve after the GA still run); without it, the scenes'
 own defaults (`jaxbump solve`), about 1-2 min a solve on 2 cores.
 
-tests/test_pinned.py checks tests/data/pinned_small.json (--small, seeds 0-2) with `check`.
+tests/test_pinned.py checks tests/data/pinned_small.json (--small, seeds 0-2) with `check`;
+benchmarks/pinned_default.json holds the default settings' documents, seeds 0-2 (written at
+555af09; their cycle times and generations equal those of the quality benchmark's paper set at
+fcb7593, before the restructuring of issue 19): `python benchmarks/pinned.py --check
+benchmarks/pinned_default.json` takes about 10-15 min on 2 cores.
 """
 
 from __future__ import annotations
