@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import sys
 from pathlib import Path
 
@@ -43,8 +44,30 @@ def document(scene_name: str, seed: int, overrides: dict) -> dict:
     return doc
 
 
+def environment() -> dict:
+    """What bit-for-bit equality holds under: the same JAX, jaxlib and NumPy, the same CPU
+    model (XLA compiles for the host's instruction set)."""
+    import jax
+    import jaxlib
+    import numpy
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "numpy": numpy.__version__,
+        "cpu": cpu,
+    }
+
+
 def pinned(scenes, seeds, overrides: dict) -> dict:
     return {
+        "environment": environment(),
         "settings": overrides,
         "results": {
             f"{name}/seed{seed}": document(name, seed, overrides)
@@ -70,12 +93,20 @@ def differences(want: dict, got: dict) -> list[str]:
 
 
 def check(path) -> list[str]:
-    """Solve again with the pinned file's settings; the differences (none: identical)."""
+    """Solve again with the pinned file's settings; the differences (none: identical). Under
+    another environment (`environment`) the first line says so: bits may differ there."""
     want = json.loads(Path(path).read_text())
+    here = environment()
+    other = [
+        f"environment: {k} pinned {v}, here {here.get(k)}"
+        for k, v in want.get("environment", {}).items()
+        if here.get(k) != v
+    ]
     runs = [r.split("/seed") for r in want["results"]]
     scenes = sorted({name for name, _ in runs})
     seeds = sorted({int(seed) for _, seed in runs})
-    return differences(want, pinned(scenes, seeds, want["settings"]))
+    diff = differences(want, pinned(scenes, seeds, want["settings"]))
+    return other + diff if diff else diff
 
 
 def main(argv=None) -> int:

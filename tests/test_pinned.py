@@ -2,7 +2,9 @@
 
 tests/data/pinned_small.json holds result.json (less `wall_time_s`) of configs/scene1-3 at
 seeds 0-2 with benchmarks/pinned.py's SMALL settings (every stage of the default solve, a small
-GA). A change that is meant to change results re-pins them, and says so in its commit:
+GA), and the environment they were made in (JAX, jaxlib, NumPy, CPU model): elsewhere the test
+skips, saying why. A change that is meant to change results re-pins them, and says so in its
+commit:
 
     cd benchmarks && python pinned.py --write ../tests/data/pinned_small.json --small
 """
@@ -36,6 +38,10 @@ WANT = json.loads(PINNED.read_text())
 @pytest.mark.parametrize("scene", ["scene1", "scene2", "scene3"])
 def test_shipped_scenes_give_the_pinned_results(scene):
     pinned = _pinned_module()
+    here = pinned.environment()
+    other = {k: (v, here.get(k)) for k, v in WANT["environment"].items() if here.get(k) != v}
+    if other:  # bit-for-bit equality holds for one toolchain and CPU, not across them
+        pytest.skip(f"pinned under another environment (pinned, here): {other}; re-pin to use")
     want = {k: v for k, v in WANT["results"].items() if k.startswith(f"{scene}/")}
     assert sorted(want) == [f"{scene}/seed{s}" for s in range(3)]
     got = pinned.pinned([scene], [0, 1, 2], WANT["settings"])
