@@ -56,7 +56,7 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
     states = sweep_lib.initial_states(batch, spec_obj)
     problem = make_problem(scene)
     for b, run in enumerate(batch):
-        s = sweep_lib._settings(run, spec_obj)
+        s = sweep_lib._resolved(run, spec_obj).settings
         _, key_run = jax.random.split(jax.random.key(s.seed))
         start = start_tours(scene, s)[0]  # the first run starts on the Euclidean tour
         one = ga.init_jit(key_run, problem, config_of(scene, s), None, start)
