@@ -65,12 +65,20 @@ def check_memory(problem: Problem, config: GAConfig, chunk: int, start_tour=None
     """Raise MemoryNeeded, before any generation runs, when the compiled chunk needs more than
     90% of the available memory. Returns the bytes needed."""
     need = memory_needed(problem, config, chunk, start_tour)
+    refuse_if_short(
+        need,
+        f"population {config.population} needs about {{need}} for one compiled chunk of {chunk} "
+        "generations (XLA's estimate) and {have} are available: use a smaller population",
+    )
+    return need
+
+
+def refuse_if_short(need: int, message: str) -> None:
+    """MemoryNeeded(message, its {need} and {have} filled in GiB) when `need` bytes are more
+    than 90% of the available memory (nothing when that is unknown)."""
     have = available_memory()
     if have is not None and need > 0.9 * have:
         gib = 2.0**30
         raise MemoryNeeded(
-            f"population {config.population} needs about {need / gib:.1f} GiB for one compiled "
-            f"chunk of {chunk} generations (XLA's estimate) and {have / gib:.1f} GiB are "
-            "available: use a smaller population"
+            message.format(need=f"{need / gib:.1f} GiB", have=f"{have / gib:.1f} GiB")
         )
-    return need

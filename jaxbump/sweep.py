@@ -250,17 +250,14 @@ def _check_memory(states, problems, params, limits, config, chunk, size):
     """MemoryNeeded before any generation when the batch's compiled chunk would not fit."""
     lowered = chunk_batch.lower(states, problems, params, *limits, config=config, length=chunk)
     m = lowered.compile().memory_analysis()
-    have = memory.available_memory()
-    if m is None or have is None:
+    if m is None:
         return
-    need = memory.program_bytes(m)
-    if need > 0.9 * have:
-        gib = 2.0**30
-        raise memory.MemoryNeeded(
-            f"a sweep batch of {size} runs x population {config.population} needs about "
-            f"{need / gib:.1f} GiB (XLA's estimate) and {have / gib:.1f} GiB are available: "
-            "set batch = N in the spec to run fewer runs per program"
-        )
+    memory.refuse_if_short(
+        memory.program_bytes(m),
+        f"a sweep batch of {size} runs x population {config.population} needs about {{need}} "
+        "(XLA's estimate) and {have} are available: set batch = N in the spec to run fewer "
+        "runs per program",
+    )
 
 
 def _next_keys(keys):
