@@ -8,13 +8,12 @@ eq. 7 and eq. 9, collision_free and max_position_error from the exact checker.
 
 from __future__ import annotations
 
-import csv
-import io
 import statistics
 from pathlib import Path
 
 import numpy as np
 
+from jaxbump import tabular
 from jaxbump.result import write_atomic
 from jaxbump.scene import Scene
 
@@ -100,12 +99,8 @@ def compare(
 
 
 def _write(rows, out: Path):
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, COLUMNS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({c: f"{r[c]:.6g}" if isinstance(r[c], float) else r[c] for c in COLUMNS})
-    write_atomic(out / "compare.csv", buf.getvalue())
+    """compare.csv: COLUMNS (a row's other keys, its history, left out), floats to 6 digits."""
+    write_atomic(out / "compare.csv", tabular.to_csv(COLUMNS, rows, float_format=".6g"))
 
 
 def summary(rows):

@@ -10,15 +10,13 @@ the motion itself.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from typing import NamedTuple
 
 import numpy as np
 
-from jaxbump import checker
+from jaxbump import checker, tabular
 from jaxbump.scene import Scene
 
 
@@ -138,20 +136,12 @@ def to_joint_trajectory(traj: Trajectory) -> dict:
 
 def to_csv(traj: Trajectory) -> str:
     """CSV with the header t,joint_1..joint_n,x_tip,y_tip,task (task empty between tasks)."""
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(["t", *joint_names(traj.positions.shape[1]), "x_tip", "y_tip", "task"])
-    for t, q, tip, task in zip(traj.time, traj.positions, traj.tips, traj.task, strict=True):
-        writer.writerow(
-            [
-                repr(float(t)),
-                *(repr(float(x)) for x in q),
-                repr(float(tip[0])),
-                repr(float(tip[1])),
-                str(task) if task else "",
-            ]
-        )
-    return out.getvalue()
+    columns = ["t", *joint_names(traj.positions.shape[1]), "x_tip", "y_tip", "task"]
+    rows = (
+        [float(t), *(float(x) for x in q), float(tip[0]), float(tip[1]), int(task) or None]
+        for t, q, tip, task in zip(traj.time, traj.positions, traj.tips, traj.task, strict=True)
+    )
+    return tabular.to_csv(columns, rows)
 
 
 def to_json(traj: Trajectory) -> str:

@@ -12,6 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from jaxbump import tabular
+
 
 class History(NamedTuple):
     """Per-generation figures over all runs, NumPy arrays of equal length."""
@@ -54,14 +56,21 @@ def joined(parts) -> History:
     return History(*(np.concatenate(column) for column in zip(*parts, strict=True)))
 
 
+# history.csv's number formats: wall seconds to 0.1 ms, E and tc to 9 significant digits
+FORMATS = {"wall_s": ".4f", "best_energy": ".9g", "mean_energy": ".9g", "cycle_time": ".9g"}
+
+
 def to_csv(history: History) -> str:
-    lines = [",".join(COLUMNS)]
-    for i in range(len(history.best_energy)):
-        lines.append(
-            f"{i + 1},{int(history.run[i])},{history.wall_s[i]:.4f},{history.best_energy[i]:.9g},"
-            f"{history.mean_energy[i]:.9g},{history.cycle_time[i]:.9g}"
-        )
-    return "\n".join(lines) + "\n"
+    rows = zip(
+        range(1, len(history.best_energy) + 1),
+        (int(r) for r in history.run),
+        history.wall_s,
+        history.best_energy,
+        history.mean_energy,
+        history.cycle_time,
+        strict=True,
+    )
+    return tabular.to_csv(COLUMNS, rows, formats=FORMATS)
 
 
 def read_csv(path) -> History:

@@ -23,9 +23,7 @@ every run are then checked by the exact checker as in `candidates.choose`.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import itertools
 import math
 import time
@@ -38,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump import ga, memory
+from jaxbump import ga, memory, tabular
 from jaxbump import settings as settings_lib
 from jaxbump.candidates import NUM_CANDIDATES, choose
 from jaxbump.guard import check_objective
@@ -439,12 +437,8 @@ def sweep(spec: SweepSpec, out, *, progress: bool = False, chunk: int = 25) -> l
 
 
 def to_csv(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-    return buf.getvalue()
+    """sweep.csv: COLUMNS, floats as repr (exact)."""
+    return tabular.to_csv(COLUMNS, rows)
 
 
 def summary(rows: list[dict]) -> list[dict]:
