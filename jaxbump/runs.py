@@ -1,6 +1,9 @@
 """The successive GA runs of a solve (paper section 5.4), on the host between compiled chunks.
 
-Run k + 1 starts from a random population whose first `seeding_fraction` share is run k's best
+`successive` is the runs loop itself, shared by `run_all` (a solve's runs) and the sweep (a
+vmapped batch of runs, sweep.run_batch): every run's key split off one chain, the run, then
+what the next run starts from (`Start`). Run k + 1 starts from a random population whose
+first `seeding_fraction` share is run k's best
 (the best-ever chromosome, then the best of its final population); with `[ga] cluster_seed`
 (the default) it starts instead from a cluster seed on a fixed tour (candidates.
 with_cluster_seed). After every chunk: the history grows (history.py), the progress bar moves
@@ -70,6 +73,36 @@ def start_tours(scene: Scene, s: Settings):
     return jnp.asarray(np.asarray(euclidean_tour(scene)) - 1, jnp.int32), none
 
 
+class Start(NamedTuple):
+    """What a run starts from: seeds (Chromosome, leading axis k; None: none), the start tour
+    (ga.init's `start_tour`; -1s: random tours) and the traced rates. For a batch of runs
+    (the sweep) every field has a leading run axis."""
+
+    seeds: Chromosome | None
+    tour: jax.Array | None
+    params: GAParams
+
+
+def successive(
+    key, num_runs: int, start: Start, one_run, after_run, *, split, first_run=0, resumed=False
+):
+    """The runs loop of a solve and of a sweep: for run = first_run .. num_runs - 1, the run's
+    key split off the chain (`split(key) -> (key, key_run)`; not for the first run when
+    `resumed`: it continues a saved state, key_run None), `one_run(run, key, key_run, start)
+    -> state` (key: the chain's, after the split), then, before every run but the last,
+    `after_run(run, key, state) -> Start` of the next. Returns (the chain's key after the runs,
+    the last run's final state)."""
+    state = None
+    for run in range(first_run, num_runs):
+        key_run = None
+        if not (resumed and run == first_run):
+            key, key_run = split(key)
+        state = one_run(run, key, key_run, start)
+        if run + 1 < num_runs:
+            start = after_run(run, key, state)
+    return key, state
+
+
 def job(scene: Scene, problem: Problem, s: Settings, config, params, tour, chunk: int) -> Job:
     starts = start_tours(scene, s) if tour is None else (tour, tour)
     return Job(scene, problem, s, config, params, tour, starts, chunk)
@@ -119,35 +152,24 @@ def run_all(
     first_run = 0 if ck is None else ck.run
     candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
     parts = [] if ck is None else [History(**ck.history)]
-    total_generations = 0 if ck is None else ck.generations
+    total = [0 if ck is None else ck.generations]  # generations of the finished runs
     start = time.perf_counter() - (0.0 if ck is None else ck.elapsed_s)
     bar = progress_lib.bar(scene, s) if progress else None
-    seeds = None
     num_seeds = int(s.seeding_fraction * s.population)
-    run_params, run_tour = first_params(j), tour
-    for run in range(first_run, s.runs):
+    first = Start(None, tour, first_params(j))
+    if ck is not None and ck.run > 0 and cand.cluster_seeding(s, tour):
+        # the run after a cluster seed keeps the tour it was given (every individual's)
+        first = Start(None, ck.state.best.tour, fixed_params)
+
+    def one_run(run, key, key_run, begin: Start):
         resumed = ck is not None and run == ck.run
-        key_run = None
-        if not resumed:
-            key, key_run = jax.random.split(key)
         state0 = ck.state if resumed else None
-        if resumed and run > 0 and cand.cluster_seeding(s, tour):
-            # the run after a cluster seed keeps the tour it was given (every individual's)
-            run_params, run_tour = fixed_params, ck.state.best.tour
         bar_update = (
             None if bar is None else progress_lib.updater(bar, scene, problem, config, run, s)
         )
         mark = [0 if state0 is None else int(state0.generation), time.perf_counter() - start, 0]
 
-        def on_chunk(
-            state,
-            metrics,
-            run=run,
-            key=key,
-            mark=mark,
-            bar_update=bar_update,
-            done_before=total_generations,
-        ):
+        def on_chunk(state, metrics):
             now = time.perf_counter() - start
             parts.append(history_lib.of_chunk(run, metrics, mark[1], now))
             mark[:] = [int(state.generation), now, mark[2] + 1]
@@ -166,7 +188,7 @@ def run_all(
                         state=state,
                         candidates=stack_candidates(candidates, state),
                         history=history_lib.joined(parts)._asdict(),
-                        generations=done_before,
+                        generations=total[0],
                         elapsed_s=now,
                     ),
                     problem=problem,
@@ -177,19 +199,22 @@ def run_all(
         state, _ = ga.run(
             key_run,
             problem,
-            run_params,
+            begin.params,
             config,
             generations=s.generations,
             stall_generations=s.stall_generations,
             chunk=j.chunk,
-            seeds=seeds,
+            seeds=begin.seeds,
             on_chunk=on_chunk,
             state=state0,
-            start_tour=j.starts[min(run, 1)] if run_tour is None else run_tour,
+            start_tour=j.starts[min(run, 1)] if begin.tour is None else begin.tour,
         )
-        total_generations += int(state.generation)
+        total[0] += int(state.generation)
         candidates.append(ga.top_individuals(state, cand.NUM_CANDIDATES))
-        if cand.cluster_seeding(s, tour) and run + 1 < s.runs:
+        return state
+
+    def after_run(run, key, state) -> Start:
+        if cand.cluster_seeding(s, tour):
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
             if s.polish and cand.POLISH_BETWEEN_RUNS:
                 k = min(s.polish, cand.POLISH_BETWEEN_RUNS_K)
@@ -197,12 +222,23 @@ def run_all(
                     problem, config, candidates[-1], k, cand.polish_steps(s)
                 )
                 state = state._replace(best=best)
-            seeds, run_tour = cand.with_cluster_seed(
+            seeds, seed_tour = cand.with_cluster_seed(
                 key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
             )
-            run_params = fixed_params
-        elif num_seeds > 0 and run + 1 < s.runs:
-            seeds = ga.top_individuals(state, num_seeds)
+            return Start(seeds, seed_tour, fixed_params)
+        seeds = ga.top_individuals(state, num_seeds) if num_seeds > 0 else None
+        return Start(seeds, tour, first_params(j))
+
+    key, _ = successive(
+        key,
+        s.runs,
+        first,
+        one_run,
+        after_run,
+        split=jax.random.split,
+        first_run=first_run,
+        resumed=ck is not None,
+    )
     if bar is not None:
         bar.close()
-    return Runs(key, candidates, parts, total_generations, start)
+    return Runs(key, candidates, parts, total[0], start)

@@ -42,7 +42,7 @@ from jaxbump.candidates import NUM_CANDIDATES, choose
 from jaxbump.guard import check_objective
 from jaxbump.problem import make_problem
 from jaxbump.result import write_atomic
-from jaxbump.runs import start_tours
+from jaxbump.runs import Start, start_tours, successive
 from jaxbump.scene import Scene, SceneError, check_ga_table, load_scene
 from jaxbump.solver import make_result, memetic_info
 
@@ -296,29 +296,36 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     max_gen = jnp.asarray([s.generations for s in sets], jnp.int32)
     max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
     num_seeds = int(s0.seeding_fraction * s0.population)
-    seeds, candidates, total = None, [], np.zeros(len(runs), int)
-
-    def advance(s):
-        step = chunk_batch(s, problems, params, max_gen, max_stall, config=config, length=chunk)
-        return step[0], None
+    candidates, total = [], np.zeros(len(runs), int)
 
     def done(s):
         return bool(np.all(np.asarray(ga.finished(s, max_gen, max_stall))))
 
-    for run in range(s0.runs):
-        keys, run_keys = _next_keys(keys)
-        states = init_batch(run_keys, problems, seeds, _starts(runs, sets, run), config=config)
+    def one_run(run, _, run_keys, begin: Start):
+        states = init_batch(run_keys, problems, begin.seeds, begin.tour, config=config)
         if run == 0:
             _check_memory(states, problems, params, (max_gen, max_stall), config, chunk, len(runs))
 
-        def report(s, _, run=run):
+        def advance(s):
+            step = chunk_batch(
+                s, problems, begin.params, max_gen, max_stall, config=config, length=chunk
+            )
+            return step[0], None
+
+        def report(s, _):
             on_chunk(run, np.asarray(s.generation))
 
         states, _ = ga.drive(states, advance, done, None if on_chunk is None else report)
-        total += np.asarray(states.generation)
+        np.add(total, np.asarray(states.generation), out=total)
         candidates.append(_top_batch(states, 1))
-        if num_seeds > 0 and run + 1 < s0.runs:
-            seeds = _top_batch(states, num_seeds)
+        return states
+
+    def after_run(run, _, states) -> Start:  # the solve's seeding, without cluster seeds
+        seeds = _top_batch(states, num_seeds) if num_seeds > 0 else None
+        return Start(seeds, _starts(runs, sets, run + 1), params)
+
+    first = Start(None, _starts(runs, sets, 0), params)
+    _, states = successive(keys, s0.runs, first, one_run, after_run, split=_next_keys)
     candidates.append(_top_batch(states, NUM_CANDIDATES))
     pools = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=1), *candidates)
     results = []
