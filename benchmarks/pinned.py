@@ -8,8 +8,9 @@ that a change that should not change behaviour (a restructuring) can be shown to
 `wall_time_s`, the one field that depends on the machine's load) to FILE, with the settings used.
 --check solves again with FILE's settings and reports every document that differs, key by key;
 it exits 1 on any difference. --small: the test suite's settings (SMALL, a population of 16 for
-4 generations, every stage of the default solve after the GA still run); without it, the scenes'
-own defaults (`jaxbump solve`), about 1-2 min a solve on 2 cores.
+4 generations, 16 cluster candidates per task, every stage of the default solve after the GA
+still run); without it, the scenes' own defaults (`jaxbump solve`), about 1-2 min a solve on
+2 cores.
 
 tests/test_pinned.py checks tests/data/pinned_small.json (--small, seeds 0-2) with `check`;
 benchmarks/pinned_default.json holds the default settings' documents, seeds 0-2 (written at
@@ -30,7 +31,9 @@ from cli_args import parse_seeds  # benchmarks/, the script's folder
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ("scene1", "scene2", "scene3")
-SMALL = {"population": 16, "generations": 4}
+# cluster_seed 16 (the default 128): the cluster DP's stages run as in the default solve, on
+# fewer candidates per task, so that the suite's three scenes x three seeds take less time.
+SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
 
 
 def document(scene_name: str, seed: int, overrides: dict) -> dict:

@@ -2,6 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import SMALL
 
 from jaxbump import chromosome as chrom_lib
 from jaxbump import ga, load_scene, memory, solve
@@ -153,14 +154,14 @@ def test_keyed_decode_carries_configurations(scene1):
 
 
 def test_solve_small_end_to_end(scene1):
-    sol = solve(scene1, seed=0, population=60, generations=60, runs=2)
+    sol = solve(scene1, seed=0, **SMALL, runs=2)
     r = sol.result
     assert sorted(r.tour) == [1, 2, 3]
     check = verify(scene1, r)
     assert check.collision_free == r.collision_free
     assert check.max_position_error == pytest.approx(r.max_position_error)
     assert r.max_position_error < 0.01 * scene1.size
-    assert r.evaluations == 60 * (r.generations + 2)
+    assert r.evaluations == SMALL["population"] * (r.generations + 2)
     assert len(sol.history.best_energy) == r.generations
 
 

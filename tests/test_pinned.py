@@ -15,7 +15,7 @@ import math
 import sys
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, SMALL
 
 PINNED = ROOT / "tests" / "data" / "pinned_small.json"
 
@@ -33,6 +33,12 @@ def _pinned_module():
 
 
 WANT = json.loads(PINNED.read_text())
+
+
+def test_the_pinned_settings_are_the_suites_small_solve():
+    """conftest.SMALL (other tests' small solves, sharing the compiled programs) is what the
+    pinned file was made with, and what benchmarks/pinned.py --small writes."""
+    assert WANT["settings"] == SMALL == _pinned_module().SMALL
 
 
 @pytest.mark.parametrize("scene", ["scene1", "scene2", "scene3"])
