@@ -115,14 +115,14 @@ from jaxbump.problem import make_problem
 from jaxbump.settings import config_of, of_scene
 
 scene_path, out = sys.argv[1], sys.argv[2]
-small = ["--population", "64", "--generations", "20", "--runs", "1", "--quiet"]
+small = ["--population", "16", "--generations", "4", "--runs", "1", "--quiet"]
 codes = [
     main(["solve", scene_path, "--out", out + "/global", "--devices", "2", *small]),
     main(["solve", scene_path, "--out", out + "/islands", "--devices", "2", "--islands", "4",
           *small]),
 ]
 scene = load_scene(scene_path)
-config = config_of(scene, of_scene(scene, population=64), devices=2)
+config = config_of(scene, of_scene(scene, population=16), devices=2)
 state = ga.init_jit(jax.random.key(0), make_problem(scene), config)
 print(json.dumps({
     "codes": codes,
@@ -150,7 +150,7 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
     assert info["codes"] == [0, 0] and info["visible"] == 2
     # the population really lives on both devices, half each
     assert info["population_on"] == 2 and info["energy_on"] == 2
-    assert info["shard_rows"] == [32, 32]
+    assert info["shard_rows"] == [8, 8]
     scene = load_scene(scene_path)
     for name in ("global", "islands"):
         result = load_result(tmp_path / name / "result.json")
@@ -163,7 +163,8 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
     # sharding, and every individual is evaluated by the same code) up to the order of float
     # reductions, which the final polish's Adam steps amplify: 4e-6 relative on an AMD EPYC
     # host (session 13), below 1e-6 on session 12's
-    one = solve(scene, population=64, generations=20, runs=1).result
+    # (a GA and polish of the pinned test's shapes: their compiled programs come from the cache)
+    one = solve(scene, population=16, generations=4, runs=1).result
     sharded = load_result(tmp_path / "global" / "result.json")
     assert sharded.tour == one.tour
     assert sharded.cycle_time == pytest.approx(one.cycle_time, rel=1e-4)
