@@ -25,7 +25,10 @@ DEB = ga.GAConfig(population=8, num_intermediate=2, constraint="deb")
 # (no subnormals: XLA on the CPU flushes them to zero, so they tie with 0)
 values = st.floats(0.0, 100.0, allow_nan=False, allow_subnormal=False, width=32)
 violations = st.one_of(st.just(0.0), st.floats(0.0, 10.0, allow_subnormal=False, width=32))
-pairs = st.lists(st.tuples(values, violations), min_size=2, max_size=40)
+# a few population sizes (each is one compilation of the ops under test), ties and all
+pairs = st.sampled_from([2, 3, 17, 40]).flatmap(
+    lambda n: st.lists(st.tuples(values, violations), min_size=n, max_size=n)
+)
 
 
 def _arrays(rows):

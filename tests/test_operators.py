@@ -13,7 +13,8 @@ inv = jax.jit(operators.inversion)
 
 @st.composite
 def parents_and_cuts(draw):
-    m = draw(st.integers(2, 30))
+    # a few tour lengths, small and large: each length is one compilation of the operator
+    m = draw(st.sampled_from([2, 3, 4, 7, 13, 30]))
     p1 = draw(st.permutations(range(m)))
     p2 = draw(st.permutations(range(m)))
     a = draw(st.integers(0, m - 1))
