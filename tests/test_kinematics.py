@@ -38,9 +38,9 @@ def test_reach_task_lands_on_reachable_points():
     r = jax.random.uniform(keys[1], (400,), minval=0.6, maxval=3.4)
     ang = jnp.linspace(0, 2 * np.pi, 400)
     targets = BASE + r[:, None] * jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)
-    out = jax.vmap(kinematics.reach_task, in_axes=(0, 0, None, None, None, None))(
-        th, targets, L, BASE, lo, hi
-    )
+    # one compiled program (eagerly, every op of the vmapped solve compiles on its own)
+    reach = jax.jit(jax.vmap(kinematics.reach_task, in_axes=(0, 0, None, None, None, None)))
+    out = reach(th, targets, L, BASE, lo, hi)
     miss = jnp.linalg.norm(kinematics.tip(out, L, BASE) - targets, axis=-1)
     assert float(miss.max()) < 1e-4
     assert bool(jnp.all((out >= lo) & (out <= hi)))

@@ -164,6 +164,11 @@ def test_jit_equals_eager_and_vmap_equals_loop(configs):
     np.testing.assert_allclose(batched, loop, rtol=1e-6)
 
 
+# compiled once each (eagerly every op of them compiles on its own, a second or more a test)
+config_flatness = jax.jit(objective.config_flatness)
+motion_flatness = jax.jit(objective.motion_flatness, static_argnums=2)
+
+
 def test_motion_flatness_sees_a_sweep_between_configurations():
     # A block on the +x axis, both configurations clear of it; with continuous joints the move
     # from theta_0 = 0.6 to 2 pi - 0.6 takes the short way across theta_0 = 0, through the block.
@@ -174,8 +179,8 @@ def test_motion_flatness_sees_a_sweep_between_configurations():
     task = jnp.array([[0.6, 0.0], [2 * np.pi - 0.6, 0.0], [np.pi, 0.0]])
     plan = Plan(jnp.array([0, 1, 2], jnp.int32), task, jnp.zeros((3, 0, 2)))
     assert float(objective.flatness(problem, plan)) == 0.0
-    assert float(objective.motion_flatness(problem, plan, 8)) > 0.01
-    assert float(objective.motion_flatness(problem, plan, 0)) == 0.0
+    assert float(motion_flatness(problem, plan, 8)) > 0.01
+    assert float(motion_flatness(problem, plan, 0)) == 0.0
 
 
 def test_shifted_motion_samples_sit_where_the_shift_puts_them():
@@ -197,15 +202,15 @@ def test_shifted_motion_samples_sit_where_the_shift_puts_them():
         for i in range(seq.shape[0]):
             for f in fracs_of_move(i):
                 q = jnp.asarray(seq[i] + f * delta[i])
-                total += float(objective.config_flatness(problem, q))
+                total += float(config_flatness(problem, q))
         return total
 
     k = 5
     fixed = loop(lambda i: [j / (k + 1) for j in range(1, k + 1)])
     shifted = loop(lambda i: [(j + shifts[i]) / k for j in range(k)])
     assert shifted > 0.01 and fixed > 0.01  # both sweep through the block
-    np.testing.assert_allclose(float(objective.motion_flatness(problem, plan, k)), fixed, rtol=1e-5)
-    got = objective.motion_flatness(problem, plan, k, jnp.asarray(shifts, jnp.float32))
+    np.testing.assert_allclose(float(motion_flatness(problem, plan, k)), fixed, rtol=1e-5)
+    got = motion_flatness(problem, plan, k, jnp.asarray(shifts, jnp.float32))
     np.testing.assert_allclose(float(got), shifted, rtol=1e-5)
     same = loop(lambda i: [(j + 0.3) / k for j in range(k)])
     np.testing.assert_allclose(
