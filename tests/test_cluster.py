@@ -22,6 +22,7 @@ random_repaired = jax.jit(
     static_argnums=2,
 )
 leg_cost = jax.jit(cluster.leg_cost, static_argnums=4)
+search_terms = jax.jit(chrom_lib.search_terms, static_argnums=2)  # one program, not one per op
 
 
 def _cycle_cost(node, edge, x):
@@ -93,7 +94,7 @@ def test_leg_costs_add_up_to_the_search_terms(configs):
     time = sum(float(t) for t, _ in legs)
     nodes = float(jnp.sum(objective.config_flatness(problem, task)))
     violation = nodes + sum(float(v) for _, v in legs)
-    _, want_v = chrom_lib.search_terms(problem, chrom, config)
+    _, want_v = search_terms(problem, chrom, config)
     plan = decode(problem, chrom, "keyed")
     assert abs(time - float(objective.cycle_time(problem, plan))) < 1e-4 * time
     assert abs(violation - float(want_v)) <= 1e-5 + 1e-4 * float(want_v)
@@ -114,7 +115,7 @@ def test_improve_is_never_worse_than_its_start(configs):
 
         def dp_cost(c):
             plan = decode(problem, c, "keyed")
-            _, v = chrom_lib.search_terms(problem, c, config)
+            _, v = search_terms(problem, c, config)
             return float(objective.cycle_time(problem, plan)) + price * float(v)
 
         assert dp_cost(new) <= dp_cost(chrom) * (1 + 1e-5) + 1e-3
@@ -205,7 +206,7 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         np.testing.assert_allclose(tips, problem.tasks[plan.tour], atol=1e-5)
         # the DP's cost is the search's own (time, violation) of the seed
         config = ga.GAConfig(population=2, num_intermediate=r, motion_samples=4)
-        _, v = chrom_lib.search_terms(problem, seeded, config)
+        _, v = search_terms(problem, seeded, config)
         want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
         assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
 
