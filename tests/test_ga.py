@@ -251,14 +251,14 @@ def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys):
     has; the CLI says it in one line (exit 2)."""
     from jaxbump.cli import main
 
-    monkeypatch.setattr(memory, "available_memory", lambda: 2**20)  # 1 MiB
+    monkeypatch.setattr(memory, "available_memory", lambda: 2**14)  # 16 KiB
     scene = str(configs / "scene1.toml")
-    code = main(["solve", scene, "--out", "unused", "--population", "60", "--generations", "60"])
+    code = main(["solve", scene, "--out", "unused", "--population", "16", "--generations", "4"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1
-    assert "population 60 needs about" in err and "GiB are available" in err
+    assert "population 16 needs about" in err and "GiB are available" in err
     problem = make_problem(load_scene(configs / "scene1.toml"))
-    config = ga.GAConfig(population=60, num_intermediate=2)
+    config = ga.GAConfig(population=16, num_intermediate=2)
     small = memory.memory_needed(problem, config, 25)
     large = memory.memory_needed(problem, config._replace(population=6000), 25)
     assert 0 < small < large
