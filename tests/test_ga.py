@@ -246,14 +246,16 @@ def test_repair_population_equals_vmapped_repair(configs):
         np.testing.assert_array_equal(np.asarray(fast.task), np.asarray(plain.task))
 
 
-def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys):
+def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys, tmp_path):
     """Before any generation: the compiled chunk's own memory account against what the OS
     has; the CLI says it in one line (exit 2)."""
     from jaxbump.cli import main
 
     monkeypatch.setattr(memory, "available_memory", lambda: 2**14)  # 16 KiB
     scene = str(configs / "scene1.toml")
-    code = main(["solve", scene, "--out", "unused", "--population", "16", "--generations", "4"])
+    code = main(
+        ["solve", scene, "--out", str(tmp_path), "--population", "16", "--generations", "4"]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1
     assert "population 16 needs about" in err and "GiB are available" in err
