@@ -25,31 +25,6 @@ CONFIGS = ROOT / "configs"
 # cache instead of compiling its own.
 SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
 
-# The files that take longest (worker seconds in a fresh clone, session 18: pinned 412, ga 266,
-# refine 221, constraint 161, islands 150, ...), handed to the xdist workers first, so that
-# neither worker is left with a long file at the end while the other idles (pyproject's addopts
-# turn off xdist's own order, which is by the number of tests in a file). The other files
-# follow in their usual order. A stale list costs only balance, never a test.
-LONGEST_FIRST = (
-    "test_pinned.py",
-    "test_ga.py",
-    "test_refine.py",
-    "test_constraint.py",
-    "test_islands.py",
-    "test_choose.py",
-    "test_dask_sweep.py",
-    "test_cluster.py",
-    "test_notebook_01.py",
-    "test_colliding.py",
-    "test_wheel.py",
-    "test_notebook_02.py",
-)
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: files stay whole
-
 
 @pytest.fixture(scope="session")
 def configs():
