@@ -103,6 +103,14 @@ def successive(
     return key, state
 
 
+def best_seeds(top, state, s: Settings):
+    """The plain next-run seeds (no cluster seed): the run's `seeding_fraction` share of the
+    population, its best first (`top(state, k)`: ga.top_individuals, or its vmap for a batch),
+    or None when that share is no individual."""
+    k = int(s.seeding_fraction * s.population)
+    return top(state, k) if k > 0 else None
+
+
 def job(scene: Scene, problem: Problem, s: Settings, config, params, tour, chunk: int) -> Job:
     starts = start_tours(scene, s) if tour is None else (tour, tour)
     return Job(scene, problem, s, config, params, tour, starts, chunk)
@@ -152,16 +160,16 @@ def run_all(
     first_run = 0 if ck is None else ck.run
     candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
     parts = [] if ck is None else [History(**ck.history)]
-    total = [0 if ck is None else ck.generations]  # generations of the finished runs
+    total = 0 if ck is None else ck.generations  # generations of the finished runs
     start = time.perf_counter() - (0.0 if ck is None else ck.elapsed_s)
     bar = progress_lib.bar(scene, s) if progress else None
-    num_seeds = int(s.seeding_fraction * s.population)
     first = Start(None, tour, first_params(j))
     if ck is not None and ck.run > 0 and cand.cluster_seeding(s, tour):
         # the run after a cluster seed keeps the tour it was given (every individual's)
         first = Start(None, ck.state.best.tour, fixed_params)
 
     def one_run(run, key, key_run, begin: Start):
+        nonlocal total
         resumed = ck is not None and run == ck.run
         state0 = ck.state if resumed else None
         bar_update = (
@@ -188,7 +196,7 @@ def run_all(
                         state=state,
                         candidates=stack_candidates(candidates, state),
                         history=history_lib.joined(parts)._asdict(),
-                        generations=total[0],
+                        generations=total,
                         elapsed_s=now,
                     ),
                     problem=problem,
@@ -209,7 +217,7 @@ def run_all(
             state=state0,
             start_tour=j.starts[min(run, 1)] if begin.tour is None else begin.tour,
         )
-        total[0] += int(state.generation)
+        total += int(state.generation)
         candidates.append(ga.top_individuals(state, cand.NUM_CANDIDATES))
         return state
 
@@ -226,8 +234,7 @@ def run_all(
                 key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
             )
             return Start(seeds, seed_tour, fixed_params)
-        seeds = ga.top_individuals(state, num_seeds) if num_seeds > 0 else None
-        return Start(seeds, tour, first_params(j))
+        return Start(best_seeds(ga.top_individuals, state, s), tour, first_params(j))
 
     key, _ = successive(
         key,
@@ -241,4 +248,4 @@ def run_all(
     )
     if bar is not None:
         bar.close()
-    return Runs(key, candidates, parts, total[0], start)
+    return Runs(key, candidates, parts, total, start)

@@ -42,7 +42,7 @@ from jaxbump.candidates import NUM_CANDIDATES, choose
 from jaxbump.guard import check_objective
 from jaxbump.problem import make_problem
 from jaxbump.result import write_atomic
-from jaxbump.runs import Start, start_tours, successive
+from jaxbump.runs import Start, best_seeds, start_tours, successive
 from jaxbump.scene import Scene, SceneError, check_ga_table, load_scene
 from jaxbump.solver import make_result, memetic_info
 
@@ -295,7 +295,6 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
     params = _stack([settings_lib.params_of(s) for s in sets])
     max_gen = jnp.asarray([s.generations for s in sets], jnp.int32)
     max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
-    num_seeds = int(s0.seeding_fraction * s0.population)
     candidates, total = [], np.zeros(len(runs), int)
 
     def done(s):
@@ -321,8 +320,7 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
         return states
 
     def after_run(run, _, states) -> Start:  # the solve's seeding, without cluster seeds
-        seeds = _top_batch(states, num_seeds) if num_seeds > 0 else None
-        return Start(seeds, _starts(runs, sets, run + 1), params)
+        return Start(best_seeds(_top_batch, states, s0), _starts(runs, sets, run + 1), params)
 
     first = Start(None, _starts(runs, sets, 0), params)
     _, states = successive(keys, s0.runs, first, one_run, after_run, split=_next_keys)
