@@ -5,9 +5,14 @@ import json
 import os
 import subprocess
 import sys
+import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
+import pytest
 from conftest import ROOT
+
+from jaxbump import cache
 
 # A short solve of scene 1 (one run): the GA chunk, init, decoding and the checker compile. Prints
 # the result and how many compilations missed and hit the persistent cache.
@@ -31,7 +36,8 @@ if sys.argv[2] == "solve":
 else:  # one small program
     import jax, jax.numpy as jnp
     found = {"value": float(jax.jit(lambda x: jnp.sin(x).sum() * 3.0)(jnp.arange(5.0)))}
-print(json.dumps({"directory": str(jaxbump._cache.directory()), **found, **counts}))
+store = type(jaxbump._cache.installed()).__name__
+print(json.dumps({"directory": str(jaxbump._cache.directory()), "store": store, **found, **counts}))
 """
 
 
@@ -60,7 +66,7 @@ def test_two_processes_share_one_cache_and_the_second_compiles_nothing(tmp_path)
     # two processes at once on an empty cache: both write, neither reads half a file
     with ThreadPoolExecutor(2) as pool:
         first, second = pool.map(lambda _: _run({}, cache_dir), range(2))
-    assert first["directory"] == str(cache_dir)
+    assert first["directory"] == str(cache_dir) and first["store"] == "SharedDirectoryCache"
     assert first["miss"] > 0 and _entries(cache_dir)
     assert (first["cycle_time"], first["tour"]) == (second["cycle_time"], second["tour"])
     stored = _entries(cache_dir)
@@ -100,3 +106,72 @@ def test_cli_no_cache_and_the_cache_command(tmp_path):
     )
     assert "1 files" in out.stdout and "cleared" in out.stdout
     assert not _entries(tmp_path / "xla")
+
+
+def test_jaxs_own_cache_and_ours_read_each_others_entries(tmp_path):
+    lru_cache = pytest.importorskip("jax._src.lru_cache")
+    theirs = lru_cache.LRUCache(str(tmp_path), max_size=1 << 20)
+    ours = cache.SharedDirectoryCache(tmp_path)
+    theirs.put("a", b"from jax")
+    ours.put("b", b"from us")
+    assert ours.get("a") == b"from jax" and theirs.get("b") == b"from us"
+    theirs.put("c", b"x" * 1000)  # JAX's eviction scan reads every entry's access time
+    assert sorted(k for k, _, _ in ours.entries()) == ["a", "b", "c"]
+    assert ours.get("missing") is None
+    with pytest.raises(ValueError):
+        ours.get("")
+
+
+def test_the_least_recently_used_entries_go_past_the_limit(tmp_path):
+    store = cache.SharedDirectoryCache(tmp_path, max_bytes=1000)
+    for key in "abcd":
+        store.put(key, b"x" * 200)
+        time.sleep(0.002)
+    assert store.get("a") == b"x" * 200  # a is now the most recently used
+    store.put("e", b"y" * 200)  # 1000 bytes: at the limit, nothing goes
+    assert sorted(k for k, _, _ in store.entries()) == list("abcde")
+    store.put("f", b"z" * 200)  # past it: down to EVICT_TO of the limit, oldest use first
+    kept = sorted(k for k, _, _ in store.entries())
+    assert kept == ["a", "d", "e", "f"] and sum(s for _, _, s in store.entries()) <= 800
+    store.put("big", b"w" * 1001)  # larger than the whole limit: not kept
+    assert store.get("big") is None
+    store.put("e", b"other")  # an entry is never rewritten
+    assert store.get("e") == b"y" * 200
+    store.clear()
+    assert store.entries() == []
+
+
+def test_a_reader_sees_a_whole_entry_or_none_and_no_temporary_file_stays(tmp_path):
+    """Two writers replace one file with values of 4 MB while a reader reads it: every read is
+    one of the values, whole (the rename is atomic); a stale temporary file (a killed writer)
+    goes at the next scan."""
+    target = tmp_path / "k-cache"
+    values = [bytes([i]) * (4 << 20) for i in range(2)]
+    stop, seen = threading.Event(), []
+
+    def write(value):
+        while not stop.is_set():
+            cache._write_whole(target, value)
+
+    def read():
+        for _ in range(200):
+            seen.append(target.read_bytes())
+
+    cache._write_whole(target, values[0])
+    writers = [threading.Thread(target=write, args=(v,)) for v in values]
+    for w in writers:
+        w.start()
+    read()
+    stop.set()
+    for w in writers:
+        w.join()
+    assert all(v in values for v in seen)
+    assert [p.name for p in tmp_path.iterdir()] == ["k-cache"]
+    stale = tmp_path / ".x-cache.1.tmp"
+    stale.write_bytes(b"half")
+    fresh = tmp_path / ".y-cache.2.tmp"
+    fresh.write_bytes(b"half")
+    old = time.time() - cache.STALE_TEMP_SECS - 10
+    os.utime(stale, (old, old))
+    assert [k for k, _, _ in cache.SharedDirectoryCache(tmp_path).entries()] == ["k"]
+    assert not stale.exists() and fresh.exists()
