@@ -77,11 +77,13 @@ def test_one_compilation_per_chunk_shape(scene1):
 
 def test_determinism_and_chunk_independence(scene1):
     problem, config, params = _setup(scene1)
+    # chunks of 25 and 3 generations: the programs test_seeding_puts_seeds_first (the default
+    # chunk) and test_one_compilation_per_chunk_shape compile for the same shapes
     a, ha = ga.run(
-        jax.random.key(7), problem, params, config, generations=30, stall_generations=1000, chunk=10
+        jax.random.key(7), problem, params, config, generations=30, stall_generations=1000, chunk=25
     )
     b, hb = ga.run(
-        jax.random.key(7), problem, params, config, generations=30, stall_generations=1000, chunk=7
+        jax.random.key(7), problem, params, config, generations=30, stall_generations=1000, chunk=3
     )
     for x, y in zip(
         jax.tree_util.tree_leaves(a.best), jax.tree_util.tree_leaves(b.best), strict=True

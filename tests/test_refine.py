@@ -190,7 +190,9 @@ def test_memetic_compiles_once_and_refines_inside(configs):
 
 def test_cli_variant_and_compare(configs, tmp_path, capsys):
     out = tmp_path / "solve"
-    args = ["--population", "30", "--generations", "12", "--quiet"]
+    # the suite's small GA (conftest.SMALL's population and generations): its programs are
+    # compiled once for every test on scene 1
+    args = ["--population", "16", "--generations", "4", "--quiet"]
     assert (
         main(
             [
