@@ -59,9 +59,28 @@ def distinct(chroms: chrom_lib.Chromosome, energies):
     return keep
 
 
+# Pools are small and change size from run to run (32 a run, plus polished, DP and fold plans):
+# their gathers and concatenations are done in NumPy, exactly as XLA would, and put back on the
+# device, instead of an eager XLA program for every leaf and pool size (some 60 compilations a
+# solve otherwise, and as many cache entries).
+
+
 def joined(*stacks: chrom_lib.Chromosome) -> chrom_lib.Chromosome:
     """Stacks of chromosomes (a leading axis each), one after the other."""
-    return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *stacks)
+    return jax.device_put(
+        jax.tree_util.tree_map(lambda *x: np.concatenate([np.asarray(a) for a in x]), *stacks)
+    )
+
+
+def rows(pool: chrom_lib.Chromosome, idx) -> chrom_lib.Chromosome:
+    """`chromosome.take` of a pool (host side): the rows `idx` (an int: one chromosome)."""
+    idx = np.asarray(idx) if not isinstance(idx, int | slice) else idx
+    return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], pool))
+
+
+def one_row(chrom: chrom_lib.Chromosome) -> chrom_lib.Chromosome:
+    """`chromosome.as_rows` (host side): one chromosome as a pool of one."""
+    return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[None], chrom))
 
 
 def polish_steps(s: Settings) -> int:
@@ -98,12 +117,9 @@ def polish(
         steps=steps, learning_rate=POLISH_LEARNING_RATE
     )
     refined = [
-        refine(problem, chrom_lib.take(pool, jnp.asarray(part)), rconfig).chromosome
-        for part in np.split(chosen, batches)
+        refine(problem, rows(pool, part), rconfig).chromosome for part in np.split(chosen, batches)
     ]
-    return jax.tree_util.tree_map(
-        lambda a, *b: jnp.concatenate([a, *b])[: a.shape[0] + k], pool, *refined
-    )
+    return rows(joined(pool, *refined), slice(0, pool.tour.shape[0] + k))
 
 
 def polished_best(problem, config: GAConfig, top: chrom_lib.Chromosome, k: int, steps: int):
@@ -116,9 +132,8 @@ def polished_best(problem, config: GAConfig, top: chrom_lib.Chromosome, k: int, 
 def search_best(problem, config: GAConfig, pool: chrom_lib.Chromosome) -> chrom_lib.Chromosome:
     """The first candidate of `pool` in the search's order (E, or constraint domination)."""
     energies, violations, _ = pool_terms(problem, pool, config)
-    return chrom_lib.take(
-        pool, int(np.argmin(np.asarray(constraint.order_key(energies, violations, config))))
-    )
+    keys = constraint.order_key(energies, violations, config)
+    return rows(pool, int(np.argmin(np.asarray(keys))))
 
 
 def terms_and_time(problem, chrom: chrom_lib.Chromosome, config: GAConfig):
@@ -141,10 +156,13 @@ def pool_terms(problem, pool: chrom_lib.Chromosome, config: GAConfig):
     size = pool.tour.shape[0]
     idx = np.minimum(np.arange(size + (-size % TERMS_BATCH)), size - 1)
     parts = [
-        _terms_batch(problem, chrom_lib.take(pool, jnp.asarray(idx[i : i + TERMS_BATCH])), config)
+        _terms_batch(problem, rows(pool, idx[i : i + TERMS_BATCH]), config)
         for i in range(0, idx.size, TERMS_BATCH)
     ]
-    return tuple(jnp.concatenate(x)[:size] for x in zip(*parts, strict=True))
+    return tuple(
+        jax.device_put(np.concatenate([np.asarray(p) for p in x])[:size])
+        for x in zip(*parts, strict=True)
+    )
 
 
 def choose(scene: Scene, problem, config: GAConfig, pool: chrom_lib.Chromosome):
@@ -167,7 +185,7 @@ def choose(scene: Scene, problem, config: GAConfig, pool: chrom_lib.Chromosome):
     times = np.where(np.isfinite(times[order]), times[order], np.inf)
     checked, first_free = {}, None
     for i in order[np.argsort(times, kind="stable")]:
-        plan = chrom_lib.decode(problem, chrom_lib.take(pool, i), config.encoding)
+        plan = chrom_lib.decode(problem, rows(pool, int(i)), config.encoding)
         checked[i] = (plan, verify(scene, plan), i)
         if not checked[i][1].collision_free:
             continue
@@ -222,7 +240,7 @@ def with_cluster_seed(key, problem, config: GAConfig, state, s: Settings, top: i
     planned, _ = min(plans, key=lambda p: float(p[1][0]))  # the first of equals
     tour = planned.tour[0]
     moved = state.best._replace(tour=tour)
-    seeds = joined(planned, chrom_lib.as_rows(moved))
+    seeds = joined(planned, one_row(moved))
     room = s.population - seeds.tour.shape[0]
     if SEED_FOLD_PLANS and room > 0:
         folds = fold_plans(jax.random.fold_in(key_plan, 99), problem, config, moved, s, room)
@@ -289,13 +307,13 @@ def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s:
                 pool = with_fold_plans(key_j, problem, config, pool, best, s)
         if i + 1 == FINAL_DP_ROUNDS:
             break  # no round after this one: nothing to compare for
-        rows = joined(chrom_lib.as_rows(best), polished)
-        energies, violations = (np.asarray(x) for x in pool_terms(problem, rows, config)[:2])
+        stack = joined(one_row(best), polished)
+        energies, violations = (np.asarray(x) for x in pool_terms(problem, stack, config)[:2])
         first = int(np.argmin(np.asarray(constraint.order_key(energies, violations, config))))
         cleared = violations[first] <= constraint.FEASIBLE_VIOLATION < violations[0]
         faster = energies[first] < energies[0] - FINAL_DP_GAIN * abs(energies[0])
         idle = 0 if first != 0 and (cleared or faster) else idle + 1
-        best = chrom_lib.take(rows, first)
+        best = rows(stack, first)
         if idle >= FINAL_DP_PATIENCE:
             break
     return pool
@@ -325,7 +343,7 @@ def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
     found = found[np.argsort(costs[found], kind="stable")][:limit]
     if found.size == 0:
         return None
-    plans = chrom_lib.take(plans, jnp.asarray(np.sort(found)))  # signature order, as before
+    plans = rows(plans, np.sort(found))  # signature order, as before
     k = int(found.size)
     polished = polish(problem, config, plans, k, polish_steps(s))
-    return plans, chrom_lib.take(polished, jnp.arange(k, 2 * k))
+    return plans, rows(polished, np.arange(k, 2 * k))

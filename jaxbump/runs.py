@@ -146,7 +146,7 @@ def stack_candidates(candidates, state):
     """The finished runs' best individuals as one Chromosome (k,), k = 0 before the first."""
     if candidates:
         return cand.joined(*candidates)
-    return chrom_lib.take(chrom_lib.as_rows(state.best), slice(0, 0))
+    return cand.rows(cand.one_row(state.best), slice(0, 0))
 
 
 def run_all(

@@ -103,7 +103,7 @@ def solve(
         evaluations=s.population * (generations + runs_done),
         seed=s.seed,
     )
-    return _solution(j, runs, plan, check, chrom_lib.take(pool, index), counts)
+    return _solution(j, runs, plan, check, cand.rows(pool, int(index)), counts)
 
 
 def _settings(scene: Scene, resume, devices: int, given: dict):
@@ -157,7 +157,7 @@ def _retry(key, j: runs_lib.Job, pool):
         generations=s.generations,
         stall_generations=s.stall_generations,
         chunk=j.chunk,
-        seeds=chrom_lib.take(pool, best_first[:k]),
+        seeds=cand.rows(pool, best_first[:k]),
         start_tour=j.tour,
     )
     pool = cand.joined(pool, ga.top_individuals(state, cand.NUM_CANDIDATES))
