@@ -25,6 +25,19 @@ CONFIGS = ROOT / "configs"
 # cache instead of compiling its own.
 SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
 
+# The sweeps' small GA, without motion samples ([ga] of a sweep spec): tests/test_sweep.py's
+# scene 1 x 2 seeds x 2 rates and tests/test_dask_sweep.py's batches of scenes 1 and 2 the same
+# way are one compiled program per scene.
+SWEEP_GA = """[ga]
+population = 16
+generations = 6
+stall_generations = 6
+runs = 1
+motion_samples = 0
+two_opt = 0
+elbow_flip = false
+"""
+
 
 @pytest.fixture(scope="session")
 def configs():

@@ -10,6 +10,7 @@ import threading
 import time
 
 import pytest
+from conftest import SWEEP_GA
 
 from jaxbump import dask_sweep, load_result, load_scene, verify
 from jaxbump import sweep as sweep_lib
@@ -19,17 +20,9 @@ from jaxbump.sweep import SweepError
 distributed = pytest.importorskip("dask.distributed")
 
 # Two scenes of different shapes: two batches, one per worker of local:2.
-SPEC = """scenes = ["{configs}/scene1.toml", "{configs}/scene2.toml"]
-seeds = [0, 1]
-[ga]
-population = 16
-generations = 6
-stall_generations = 6
-runs = 1
-motion_samples = 0
-two_opt = 0
-elbow_flip = false
-"""
+SPEC = 'scenes = ["{configs}/scene1.toml", "{configs}/scene2.toml"]\nseeds = [0, 1]\n' + SWEEP_GA
+# Two seeds by two rates: each scene's batch is test_sweep.py's compiled program for scene 1.
+RATES = "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]"
 
 
 def rows_of(folder):
@@ -49,10 +42,10 @@ def result_of(path):
 
 def test_local_two_workers_give_the_local_rows_even_when_one_dies(configs, tmp_path):
     spec_file = tmp_path / "spec.toml"
-    spec_file.write_text(SPEC.format(configs=configs))
+    spec_file.write_text(SPEC.format(configs=configs).replace("seeds = [0, 1]", RATES))
     assert main(["sweep", str(spec_file), "--out", str(tmp_path / "local"), "--quiet"]) == 0
     local = rows_of(tmp_path / "local")
-    assert len(local) == 4 and len({r["batch"] for r in local}) == 2
+    assert len(local) == 8 and len({r["batch"] for r in local}) == 2
 
     client, cluster = dask_sweep.connect("local:2")
     try:

@@ -6,6 +6,7 @@ import csv
 import jax
 import numpy as np
 import pytest
+from conftest import SWEEP_GA
 
 from jaxbump import ga, load_result, load_scene, verify
 from jaxbump import sweep as sweep_lib
@@ -14,7 +15,7 @@ from jaxbump.problem import make_problem
 from jaxbump.runs import start_tours
 from jaxbump.settings import config_of
 
-SMALL = "[ga]\npopulation = 64\ngenerations = 20\nstall_generations = 20\nruns = 1\n"
+SMALL = SWEEP_GA  # test_dask_sweep.py's batches of scene 1 are this file's program
 
 
 def spec_text(configs, body):
