@@ -18,7 +18,7 @@ Sharing: two processes may use one directory at once. JAX's own file cache (its 
 takes a lock around every read and write and, before every write, reads the size and access
 time of every entry in the directory to decide what to evict: a write costs time in proportion
 to the entries held (150 ms at 3,800 entries, 2 cores), all processes wait on the one lock, and
-a cache that has seen a few scenes holds thousands (one solve writes some 300). `enable()`
+a cache that has seen a few scenes holds thousands (one solve writes some 200-300). `enable()`
 therefore gives JAX `SharedDirectoryCache` instead, in the same layout (`KEY-cache`, the
 executable, and `KEY-atime`, its last use), so either reads what the other wrote: no lock, every
 file written to a temporary name and renamed into place (a reader sees a whole entry or none),
@@ -26,7 +26,9 @@ and the directory scanned only when this process's count of its bytes passes the
 (`MAX_BYTES`; then the least recently used entries go) or every `RESCAN_PUTS` writes. The limit
 is therefore soft: processes writing at once can pass it by what they wrote since their last
 scan. Where JAX's internals differ from those this was written against, JAX's own cache is
-used. A lost or corrupt entry only costs a recompilation: JAX treats cache errors as misses.
+used. The store is given to JAX when the cache is enabled, so a later
+``jax.config.update("jax_compilation_cache_dir", ...)`` does not move it (`enable(path)`
+does). A lost or corrupt entry only costs a recompilation: JAX treats cache errors as misses.
 """
 
 from __future__ import annotations
