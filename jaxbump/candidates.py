@@ -61,8 +61,8 @@ def distinct(chroms: chrom_lib.Chromosome, energies):
 
 # Pools are small and change size from run to run (32 a run, plus polished, DP and fold plans):
 # their gathers and concatenations are done in NumPy, exactly as XLA would, and put back on the
-# device, instead of an eager XLA program for every leaf and pool size (some 60 compilations a
-# solve otherwise, and as many cache entries).
+# device, instead of an eager XLA program for every leaf and pool size (a cold Scene III solve
+# at population 16 compiled 315 programs with them, 206 without; as many cache entries).
 
 
 def joined(*stacks: chrom_lib.Chromosome) -> chrom_lib.Chromosome:
