@@ -35,10 +35,11 @@ from __future__ import annotations
 
 import os
 import time
-import uuid
 from pathlib import Path
 
 import jax
+
+from jaxbump.result import write_atomic
 
 # Past this many bytes on disk, the least recently used executables are evicted, down to
 # EVICT_TO of it. A solve of a shipped scene writes about 2-3 MB (some 300 entries).
@@ -115,41 +116,15 @@ _CACHE, _ATIME = "-cache", "-atime"  # JAX's LRUCache layout
 _TEMP = ".tmp"
 
 
-def _write_whole(path: Path, data: bytes) -> None:
-    """`data` into `path` by way of a temporary file in the same folder and a rename: whoever
-    opens `path` reads all of it, or the file it replaced, never a part."""
-    temp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}{_TEMP}")
-    try:
-        temp.write_bytes(data)
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+try:  # JAX's internals the store is given to (`_install`); JAX imported them already
+    from jax._src import compilation_cache as _jax_cache
+    from jax._src.compilation_cache_interface import CacheInterface as _Interface
+except ImportError:
+    _jax_cache, _Interface = None, object
+_JAX_NAMES = ("_cache", "_cache_initialized", "_cache_initialized_mutex")
 
 
-def _compilation_cache_module():
-    """JAX's compilation_cache module if its internals are those `_install` sets, else None."""
-    try:
-        from jax._src import compilation_cache as cc
-        from jax._src.compilation_cache_interface import CacheInterface
-    except ImportError:
-        return None
-    names = ("_cache", "_cache_initialized", "_cache_initialized_mutex")
-    if not all(hasattr(cc, n) for n in names) or not isinstance(CacheInterface, type):
-        return None
-    return cc
-
-
-def _interface():
-    cc = _compilation_cache_module()
-    if cc is None:
-        return object
-    from jax._src.compilation_cache_interface import CacheInterface
-
-    return CacheInterface
-
-
-class SharedDirectoryCache(_interface()):
+class SharedDirectoryCache(_Interface):
     """JAX's persistent-cache protocol (`get(key) -> bytes | None`, `put(key, bytes)`) on a
     directory that processes share without a lock (module docstring)."""
 
@@ -158,10 +133,6 @@ class SharedDirectoryCache(_interface()):
         self.max_bytes = max_bytes
         self._bytes = None  # the directory's size at the last scan plus this process's writes
         self._puts = 0
-
-    @property
-    def path(self) -> Path:
-        return self._path
 
     def get(self, key: str) -> bytes | None:
         if not key:
@@ -180,7 +151,7 @@ class SharedDirectoryCache(_interface()):
         if len(value) > self.max_bytes or target.exists():
             return
         self._used(key)  # the access time first: JAX's own scan reads it for every entry
-        _write_whole(target, value)
+        write_atomic(target, value, durable=False)
         self._puts += 1
         if self._bytes is None or self._puts % RESCAN_PUTS == 0:
             self._bytes = sum(size for _, _, size in self.entries(times=False))
@@ -225,7 +196,8 @@ class SharedDirectoryCache(_interface()):
         self._bytes = total
 
     def _used(self, key: str) -> None:
-        _write_whole(self._path / f"{key}{_ATIME}", time.time_ns().to_bytes(8, "little"))
+        stamp = time.time_ns().to_bytes(8, "little")
+        write_atomic(self._path / f"{key}{_ATIME}", stamp, durable=False)
 
     def _last_use(self, key: str) -> int:
         try:
@@ -243,17 +215,17 @@ def _install(store: SharedDirectoryCache) -> bool:
     """Make `store` the cache JAX reads and writes; False (JAX's own cache stays) where JAX's
     internals are not those this was written against, or JAX's content check is on (its
     VerificationCache wraps its own cache)."""
-    cc = _compilation_cache_module()
-    if cc is None or getattr(jax.config, "jax_compilation_cache_check_contents", False):
+    if _jax_cache is None or not all(hasattr(_jax_cache, n) for n in _JAX_NAMES):
         return False
-    with cc._cache_initialized_mutex:
-        cc._cache = store
-        cc._cache_initialized = True
+    if getattr(jax.config, "jax_compilation_cache_check_contents", False):
+        return False
+    with _jax_cache._cache_initialized_mutex:
+        _jax_cache._cache = store
+        _jax_cache._cache_initialized = True
     return True
 
 
 def installed() -> SharedDirectoryCache | None:
     """The SharedDirectoryCache JAX uses, or None (JAX's own cache, or none)."""
-    cc = _compilation_cache_module()
-    store = None if cc is None else cc._cache
+    store = getattr(_jax_cache, "_cache", None)
     return store if isinstance(store, SharedDirectoryCache) else None

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import re
 import zipfile
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 from jaxbump import history as history_lib
 from jaxbump.chromosome import Chromosome
 from jaxbump.ga import GAState
+from jaxbump.result import write_atomic
 
 FORMAT = "jaxbump-checkpoint"
 VERSION = 2
@@ -103,15 +103,6 @@ def _arrays(ck: Checkpoint) -> dict[str, np.ndarray]:
     return out
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def save(folder, ck: Checkpoint, *, problem, settings, tour=None) -> Path:
     """Write `ck` as the next checkpoint in `folder`; returns the .json path."""
     folder = Path(folder)
@@ -122,7 +113,7 @@ def save(folder, ck: Checkpoint, *, problem, settings, tour=None) -> Path:
     buf = io.BytesIO()
     np.savez(buf, **_arrays(ck))
     data = buf.getvalue()
-    _write_atomic(folder / f"{stem}.npz", data)
+    write_atomic(folder / f"{stem}.npz", data)
     meta = {
         "format": FORMAT,
         "version": VERSION,
@@ -137,11 +128,11 @@ def save(folder, ck: Checkpoint, *, problem, settings, tour=None) -> Path:
         "npz_sha256": hashlib.sha256(data).hexdigest(),
     }
     path = folder / f"{stem}.json"
-    _write_atomic(path, (json.dumps(meta, indent=1) + "\n").encode())
+    write_atomic(path, (json.dumps(meta, indent=1) + "\n").encode())
     for old_seq, old_json in existing:  # only now: the new checkpoint is complete
         old_json.unlink(missing_ok=True)
         (folder / f"ckpt-{old_seq:06d}.npz").unlink(missing_ok=True)
-    for tmp in folder.glob("ckpt-*.tmp"):
+    for tmp in folder.glob("*ckpt-*.tmp"):  # a killed writer's (write_atomic's ".NAME....tmp")
         tmp.unlink(missing_ok=True)
     return path
 

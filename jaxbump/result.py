@@ -81,15 +81,19 @@ class Result:
         write_atomic(path, self.to_json() + "\n")
 
 
-def write_atomic(path, text: str) -> None:
+def write_atomic(path, data: str | bytes, *, durable: bool = True) -> None:
+    """`data` (text or bytes) into `path` by way of a temporary file in the same folder (".NAME.
+    ....tmp") and a rename: whoever opens `path` reads all of it or the file it replaced, never
+    a part. `durable`: on disk (fsync) before the rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+        with os.fdopen(fd, "w" if isinstance(data, str) else "wb") as f:
+            f.write(data)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -13,6 +13,7 @@ import pytest
 from conftest import ROOT
 
 from jaxbump import cache
+from jaxbump.result import write_atomic
 
 # A short solve of scene 1 (one run): the GA chunk, init, decoding and the checker compile. Prints
 # the result and how many compilations missed and hit the persistent cache.
@@ -151,13 +152,13 @@ def test_a_reader_sees_a_whole_entry_or_none_and_no_temporary_file_stays(tmp_pat
 
     def write(value):
         while not stop.is_set():
-            cache._write_whole(target, value)
+            write_atomic(target, value, durable=False)
 
     def read():
         for _ in range(200):
             seen.append(target.read_bytes())
 
-    cache._write_whole(target, values[0])
+    write_atomic(target, values[0], durable=False)
     writers = [threading.Thread(target=write, args=(v,)) for v in values]
     for w in writers:
         w.start()
