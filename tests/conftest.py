@@ -6,6 +6,7 @@ import pytest
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 
 ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
 
 # One persistent XLA compilation cache for the whole run (jaxbump/cache.py, the one users get,
 # in a folder of its own): the xdist workers and the CLI subprocesses the tests start (they
@@ -17,13 +18,29 @@ if _cache:
     os.environ.setdefault("JAXBUMP_CACHE_DIR", _cache)
 else:
     os.environ.setdefault("JAXBUMP_CACHE", "off")
-CONFIGS = ROOT / "configs"
 
 # The small solve of tests/data/pinned_small.json (benchmarks/pinned.py SMALL; test_pinned.py
 # checks the two agree): every stage of the default solve on a small GA. A test that solves a
 # shipped scene with these settings loads the pinned test's compiled programs from the shared
 # cache instead of compiling its own.
 SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
+
+
+def small_scene(folder: Path, name: str) -> tuple[Path, list[str]]:
+    """SMALL for the CLI: a copy of configs/<name>.toml in `folder` whose [ga] table sets
+    cluster_seed (the CLI has no flag for it), and the `jaxbump solve` arguments that set the
+    rest. A CLI solve of it is the pinned test's solve of that scene, on its compiled programs."""
+    text = (CONFIGS / f"{name}.toml").read_text()
+    if "\n[ga]" not in text:
+        text += "\n[ga]\n"
+    lines = text.splitlines()
+    at = lines.index("[ga]") + 1
+    lines.insert(at, f"cluster_seed = {SMALL['cluster_seed']}")
+    path = Path(folder) / f"{name}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    args = ["--population", str(SMALL["population"]), "--generations", str(SMALL["generations"])]
+    return path, args
+
 
 # The sweeps' small GA, without motion samples ([ga] of a sweep spec): tests/test_sweep.py's
 # scene 1 x 2 seeds x 2 rates and tests/test_dask_sweep.py's batches of scenes 1 and 2 the same

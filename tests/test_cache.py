@@ -64,16 +64,23 @@ def _entries(path):
 
 def test_two_processes_share_one_cache_and_the_second_compiles_nothing(tmp_path):
     cache_dir = tmp_path / "xla"
-    # two processes at once on an empty cache: both write, neither reads half a file
+    # two processes at once on an empty cache: each compiles or reads the same entries, neither
+    # reads half a file (the store's renames; the torn-file test below reads 200 times)
     with ThreadPoolExecutor(2) as pool:
-        first, second = pool.map(lambda _: _run({}, cache_dir), range(2))
+        pair = list(pool.map(lambda _: _run({}, cache_dir, work="small"), range(2)))
+    small = _entries(cache_dir)
+    assert small and all(p["store"] == "SharedDirectoryCache" for p in pair)
+    assert all(p["miss"] + p["hit"] == len(small) for p in pair)
+    assert max(p["miss"] for p in pair) > 0
+    assert pair[0]["value"] == pair[1]["value"]
+    # a solve writes its programs; a second process compiles none of them again
+    first = _run({}, cache_dir)
     assert first["directory"] == str(cache_dir) and first["store"] == "SharedDirectoryCache"
-    assert first["miss"] > 0 and _entries(cache_dir)
-    assert (first["cycle_time"], first["tour"]) == (second["cycle_time"], second["tour"])
+    assert first["miss"] > 0 and len(_entries(cache_dir)) > len(small)
     stored = _entries(cache_dir)
-    third = _run({}, cache_dir)
-    assert third["miss"] == 0 and third["hit"] >= len(stored)
-    assert (third["cycle_time"], third["tour"]) == (first["cycle_time"], first["tour"])
+    second = _run({}, cache_dir)
+    assert second["miss"] == 0 and second["hit"] >= len(stored) - len(small)
+    assert (second["cycle_time"], second["tour"]) == (first["cycle_time"], first["tour"])
     assert _entries(cache_dir) == stored
 
 

@@ -23,7 +23,8 @@ from jaxbump.problem import make_problem
 from jaxbump.settings import config_of
 from jaxbump.settings import of_scene as solve_settings
 
-FLAGS = ["--population", "40", "--generations", "150", "--seed", "4", "--quiet"]
+# conftest.SMALL's population (the pinned test's compiled GA), two chunks of generations a run
+FLAGS = ["--population", "16", "--generations", "50", "--seed", "4", "--quiet"]
 
 
 def _result(path):
@@ -56,7 +57,7 @@ def killed(configs, tmp_path_factory):
 
 def test_resume_after_kill_is_bit_identical(configs, killed, tmp_path):
     meta = json.loads(checkpoint.latest(killed).read_text())
-    assert meta["run"] == 0 and 0 < meta["generation"] < 150  # stopped inside the first run
+    assert meta["run"] == 0 and 0 < meta["generation"] < 50  # stopped inside the first run
     scene = str(configs / "scene1.toml")
     assert main(["solve", scene, "--out", str(tmp_path / "resumed"), "--resume", str(killed)]) == 0
     assert main(["solve", scene, "--out", str(tmp_path / "whole")] + FLAGS) == 0
@@ -180,7 +181,7 @@ def test_fuzzed_checkpoints_load_or_are_refused(loader, killed, tmp_path_factory
     except checkpoint.CheckpointError as err:
         assert "\n" not in str(err)
     else:
-        assert ck.state.population.tour.shape[0] == 40
+        assert ck.state.population.tour.shape[0] == 16
     for p in folder.iterdir():
         os.remove(p)
 
@@ -189,7 +190,7 @@ def test_settings_of_a_wrong_type_are_refused(configs, killed, tmp_path, capsys)
     ck = _copy(killed, tmp_path / "ck")
     meta_path = next(ck.glob("*.json"))
     meta = json.loads(meta_path.read_text())
-    meta["settings"]["population"] = "forty"
+    meta["settings"]["population"] = "sixteen"
     meta_path.write_text(json.dumps(meta))
     code, err = _resume(configs, ck, tmp_path, capsys)
     assert code == 2 and "settings: population: expected int" in err, err

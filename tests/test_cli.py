@@ -2,24 +2,15 @@ import json
 import subprocess
 import sys
 
+from conftest import small_scene
+
 from jaxbump.cli import main
 
 
 def test_solve_verify_and_errors(configs, tmp_path, capsys):
     out = tmp_path / "run"
-    code = main(
-        [
-            "solve",
-            str(configs / "scene1.toml"),
-            "--out",
-            str(out),
-            "--population",
-            "40",
-            "--generations",
-            "30",
-            "--quiet",
-        ]
-    )
+    scene, small = small_scene(tmp_path, "scene1")  # the pinned test's solve of scene 1
+    code = main(["solve", str(scene), "--out", str(out), *small, "--quiet"])
     assert code == 0
     doc = json.loads((out / "result.json").read_text())
     assert list(doc) == [
@@ -86,20 +77,10 @@ def test_every_subcommand_has_help(capsys):
 
 def test_bench_json(configs, capsys):
     """`jaxbump bench --json`: the issue's fields, on the last line, with sane values (the
-    figures themselves are benchmark output, never checked against a speed)."""
-    code = main(
-        [
-            "bench",
-            str(configs / "scene1.toml"),
-            "--population",
-            "64",
-            "--generations",
-            "2",
-            "--repeats",
-            "1",
-            "--json",
-        ]
-    )
+    figures themselves are benchmark output, never checked against a speed). A population of
+    16 and blocks of 25 generations: the compiled init and chunk of the pinned test's solve."""
+    small = ["--population", "16", "--generations", "25", "--repeats", "1"]
+    code = main(["bench", str(configs / "scene1.toml"), *small, "--json"])
     assert code == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     figures = json.loads(last)
@@ -118,9 +99,9 @@ def test_bench_json(configs, capsys):
         assert figures[field] > 0, field
     assert figures["native_threads"] >= 1 and "compilation_cache" in figures
     assert figures["numpy_peer"] == "run" and figures["native_peer"] == "run"
-    assert figures["population"] == 64
+    assert figures["population"] == 16 and figures["generations"] == 25
     assert (
-        abs(figures["individuals_per_s"] - 64 * figures["generations_per_s"])
+        abs(figures["individuals_per_s"] - 16 * figures["generations_per_s"])
         < 1e-6 * (figures["individuals_per_s"])
     )
     assert main(["bench", str(configs / "scene1.toml"), "--repeats", "0"]) == 2
@@ -128,23 +109,9 @@ def test_bench_json(configs, capsys):
 
 def test_plot_writes_every_picture(configs, tmp_path, capsys):
     out = tmp_path / "run"
-    scene = str(configs / "scene1.toml")
-    assert (
-        main(
-            [
-                "solve",
-                scene,
-                "--out",
-                str(out),
-                "--population",
-                "20",
-                "--generations",
-                "5",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    scene, small = small_scene(tmp_path, "scene1")  # the pinned test's solve of scene 1
+    assert main(["solve", str(scene), "--out", str(out), *small, "--quiet"]) == 0
+    scene = str(scene)
     assert (out / "history.csv").read_text().startswith("generation,run,wall_s,best_energy")
     pics = tmp_path / "pics"
     assert (

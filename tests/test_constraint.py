@@ -12,12 +12,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from collision_oracle import collides
+from conftest import SMALL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxbump import constraint, ga, generate, load_scene, operators, solve
 from jaxbump.problem import make_problem
 from jaxbump.scene import parse_scene
+from jaxbump.settings import resolve
 
 TOL = constraint.FEASIBLE_VIOLATION
 DEB = ga.GAConfig(population=8, num_intermediate=2, constraint="deb")
@@ -71,22 +73,21 @@ def test_tournament_never_prefers_an_infeasible_entrant(rows, seed):
 
 @pytest.mark.parametrize("rule", ["deb", "penalty"])
 def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(configs, rule):
-    problem = make_problem(load_scene(configs / "scene1.toml"))
-    config = ga.GAConfig(
-        population=16,
-        num_intermediate=2,
-        elitism=2,
-        motion_samples=0,
-        two_opt=0,
-        constraint=rule,
-    )
-    state = jax.jit(ga.init, static_argnums=2)(jax.random.key(0), problem, config)
+    scene = load_scene(configs / "scene1.toml")
+    problem = make_problem(scene)
+    # a solve's config at conftest.SMALL (two elites; "penalty" is the default rule, so that
+    # case runs the pinned test's compiled programs), one generation of its chunk
+    config = resolve(scene, **SMALL).config._replace(constraint=rule)
+    assert config.elitism == 2 and config.population == 16
+    state = ga.init_jit(jax.random.key(0), problem, config)
     energy = jnp.linspace(0.01, 0.02, 16).at[3].set(100.0)
     violation = jnp.full(16, 0.5).at[3].set(0.0)
     state = state._replace(
         energy=energy, violation=violation, fitness=constraint.fitness_of(energy, violation, config)
     )
-    new, _ = jax.jit(ga.step, static_argnums=3)(state, problem, ga.make_params(), config)
+    one, forever = state.generation + 1, jnp.int32(1000)
+    new, _ = ga.run_chunk(state, problem, ga.make_params(), one, forever, config=config, length=25)
+    assert int(new.generation) == 1
     kept = np.any((np.asarray(new.energy) == 100.0) & (np.asarray(new.violation) == 0.0))
     # Deb: the only feasible parent is an elite; the penalty keeps the two lowest E instead
     assert kept == (rule == "deb")

@@ -19,10 +19,14 @@ from jaxbump.sweep import SweepError
 
 distributed = pytest.importorskip("dask.distributed")
 
-# Two scenes of different shapes: two batches, one per worker of local:2.
+# Two scenes of different shapes.
 SPEC = 'scenes = ["{configs}/scene1.toml", "{configs}/scene2.toml"]\nseeds = [0, 1]\n' + SWEEP_GA
-# Two seeds by two rates: each scene's batch is test_sweep.py's compiled program for scene 1.
-RATES = "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]"
+# Scene 1, four seeds by two rates in batches of four runs: two batches, one per worker of
+# local:2, each test_sweep.py's compiled program (scene 1, two seeds by two rates).
+RATES = (
+    'scenes = ["{configs}/scene1.toml"]\nseeds = [0, 1, 2, 3]\nmutation_rate = [0.02, 0.08]\n'
+    "batch = 4\n" + SWEEP_GA
+)
 
 
 def rows_of(folder):
@@ -42,10 +46,10 @@ def result_of(path):
 
 def test_local_two_workers_give_the_local_rows_even_when_one_dies(configs, tmp_path):
     spec_file = tmp_path / "spec.toml"
-    spec_file.write_text(SPEC.format(configs=configs).replace("seeds = [0, 1]", RATES))
+    spec_file.write_text(RATES.format(configs=configs))
     assert main(["sweep", str(spec_file), "--out", str(tmp_path / "local"), "--quiet"]) == 0
     local = rows_of(tmp_path / "local")
-    assert len(local) == 8 and len({r["batch"] for r in local}) == 2
+    assert len(local) == 8 and [r["batch"] for r in local] == ["0"] * 4 + ["1"] * 4
 
     client, cluster = dask_sweep.connect("local:2")
     try:
@@ -73,6 +77,7 @@ def test_local_two_workers_give_the_local_rows_even_when_one_dies(configs, tmp_p
         client.close()
         cluster.close()
     rows, failures = done["out"]
+    scene = load_scene(configs / "scene1.toml")
     assert failures == []
     assert not (tmp_path / "dask" / dask_sweep.FAILED_FILE).exists()
     remote = rows_of(tmp_path / "dask")
@@ -81,7 +86,7 @@ def test_local_two_workers_give_the_local_rows_even_when_one_dies(configs, tmp_p
     for r in remote:
         path = tmp_path / "dask" / r["result"]
         assert result_of(path) == result_of(tmp_path / "local" / r["result"])
-        scene = load_scene(configs / ("scene1.toml" if r["scene"] == "scene-i" else "scene2.toml"))
+        assert r["scene"] == "scene-i"
         assert verify(scene, load_result(path)).collision_free == (r["feasible"] == "True")
 
 

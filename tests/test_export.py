@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import small_scene
 
 from jaxbump import parse_scene, trajectory
 from jaxbump.checker import forward_kinematics
@@ -117,22 +118,8 @@ def test_json_layout_and_csv_header():
 
 def test_cli_export(configs, tmp_path):
     out = tmp_path / "run"
-    assert (
-        main(
-            [
-                "solve",
-                str(configs / "scene1.toml"),
-                "--out",
-                str(out),
-                "--population",
-                "30",
-                "--generations",
-                "10",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    scene, small = small_scene(tmp_path, "scene1")  # the pinned test's solve of scene 1
+    assert main(["solve", str(scene), "--out", str(out), *small, "--quiet"]) == 0
     header = (out / "trajectory.csv").read_text().splitlines()[0]
     assert header == "t,joint_1,joint_2,joint_3,x_tip,y_tip,task"
     res = json.loads((out / "result.json").read_text())

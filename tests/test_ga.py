@@ -5,7 +5,7 @@ import pytest
 from conftest import SMALL
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, load_scene, memory, solve
+from jaxbump import ga, load_scene, memory, settings, solve
 from jaxbump.checker import verify
 from jaxbump.problem import make_problem
 
@@ -15,14 +15,20 @@ def scene1(configs):
     return load_scene(configs / "scene1.toml")
 
 
-# One compiled generation for the whole module (cached per config and shapes).
-jit_step = jax.jit(ga.step, static_argnames="config")
-
-
 def _setup(scene, **kw):
+    """The problem, the GA config of a solve with conftest.SMALL (so that init and the chunk of
+    25 generations are the pinned test's compiled programs, from the shared cache) with `kw`
+    replaced, and rates of our own."""
     problem = make_problem(scene)
-    config = ga.GAConfig(population=40, num_intermediate=scene.intermediate, **kw)
+    config = settings.resolve(scene, **SMALL).config._replace(**kw)
     return problem, config, ga.make_params(0.75, 0.035, 0.3, 50)
+
+
+def _generations(state, problem, params, config, count):
+    """`count` generations from `state` in the solve's compiled chunk (25 long, the steps
+    after `count` no-ops)."""
+    until = state.generation + count
+    return ga.run_chunk(state, problem, params, until, jnp.int32(1000), config=config, length=25)
 
 
 @pytest.mark.parametrize("preset", ["paper", "default"])
@@ -44,8 +50,8 @@ def test_population_stays_valid(scene1, preset):
     )
     problem, config, params = _setup(scene1, **kw)
     state = ga.init_jit(jax.random.key(0), problem, config)
-    for _ in range(5):
-        state, metrics = jit_step(state, problem, params, config)
+    state, _ = _generations(state, problem, params, config, 5)
+    assert int(state.generation) == 5
     tours = np.asarray(state.population.tour)
     assert all(sorted(t) == list(range(scene1.num_tasks)) for t in tours.tolist())
     assert state.population.tour.dtype == jnp.int32
@@ -138,8 +144,9 @@ def test_seeding_puts_seeds_first(scene1):
         if start is not None:
             assert np.all(np.asarray(got.population.tour[k:]) == np.asarray(tour))
     assert ga._init_program._cache_size() == before
-    with pytest.raises(ValueError, match="41 seeds for a population of 40"):
-        many = jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * 11)[:41], seeds)
+    p = config.population
+    with pytest.raises(ValueError, match=f"{p + 1} seeds for a population of {p}"):
+        many = jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * (p // 4 + 1))[: p + 1], seeds)
         ga.init_jit(jax.random.key(3), problem, config, many)
 
 
@@ -180,7 +187,7 @@ def test_a_sweep_over_rates_is_a_vmap(scene1):
     )
     swept = jax.jit(jax.vmap(lambda p: ga.step(state, problem, p, config)[0].energy))(stacked)
     for i, (cx, mu) in enumerate(rates):
-        one = jit_step(state, problem, ga.make_params(cx, mu, 0.3, 50), config)[0].energy
+        one = _generations(state, problem, ga.make_params(cx, mu, 0.3, 50), config, 1)[0].energy
         np.testing.assert_allclose(swept[i], one, rtol=1e-5)
     assert not np.allclose(swept[0], swept[1])  # the rates really differ in effect
 
@@ -190,19 +197,15 @@ def test_a_fixed_tour_is_a_parameter_of_the_same_compiled_step(configs):
     2-opt (with rates that would change them), and the same compiled step serves both."""
     scene = load_scene(configs / "scene2.toml")
     problem, config, _ = _setup(scene)
-    config = config._replace(population=42)  # a program no other test compiles
     assert config.two_opt > 0
     tour = jnp.asarray([2, 0, 3, 1], jnp.int32)
     state = ga.init_jit(jax.random.key(4), problem, config, None, tour)
     assert (np.asarray(state.population.tour) == np.asarray(tour)).all()
-    step = jax.jit(ga.step, static_argnames="config")
     free, fixed = ga.make_params(1.0, 0.5, 0.3, 50), ga.make_params(1.0, 0.5, 0.3, 50, False)
-    moved, kept = state, state
-    before = step._cache_size()  # jit caches per function, across wrappers
-    for _ in range(4):
-        moved = step(moved, problem, free, config)[0]
-        kept = step(kept, problem, fixed, config)[0]
-    assert step._cache_size() == before + 1
+    moved = _generations(state, problem, free, config, 4)[0]
+    compiled = ga.run_chunk._cache_size()  # jit caches per function and static arguments
+    kept = _generations(state, problem, fixed, config, 4)[0]
+    assert ga.run_chunk._cache_size() == compiled
     assert (np.asarray(kept.population.tour) == np.asarray(tour)).all()
     assert (np.asarray(moved.population.tour) != np.asarray(tour)).any(axis=1).any()
     # the configurations still evolve on the fixed tour
@@ -216,10 +219,10 @@ def test_fixed_tour_searches_configurations_only(configs):
     from jaxbump import load_scene, solve
 
     scene = load_scene(configs / "scene1.toml")
-    sol = solve(scene, seed=1, population=20, generations=6, tour=[2, 3, 1])
+    sol = solve(scene, seed=1, **SMALL, tour=[2, 3, 1])  # the pinned test's programs
     assert sol.result.tour == [2, 3, 1]
     with pytest.raises(ValueError, match="permutation"):
-        solve(scene, population=20, generations=2, tour=[1, 1, 2])
+        solve(scene, **SMALL, tour=[1, 1, 2])
 
 
 def test_repair_population_equals_vmapped_repair(configs):

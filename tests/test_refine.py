@@ -8,9 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import SMALL
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, gradient, solver
+from jaxbump import ga, gradient, settings, solver
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
 from jaxbump.result import load_result
@@ -135,7 +136,7 @@ def test_exact_checker_guards_acceptance(configs, monkeypatch):
             return dataclasses.replace(check, collision_free=False)
         return check
 
-    kwargs = dict(seed=0, population=40, generations=20, variant="ga+refine")
+    kwargs = dict(seed=0, **SMALL, variant="ga+refine")  # the pinned test's GA of scene 1
     sol = solver.solve(scene, **kwargs)
     assert sol.ga_result is not None and sol.result.variant == "ga+refine"
     if not sol.ga_result.collision_free:
@@ -154,14 +155,10 @@ def test_exact_checker_guards_acceptance(configs, monkeypatch):
 def test_memetic_compiles_once_and_refines_inside(configs):
     scene = load_scene(configs / "scene1.toml")
     problem = make_problem(scene)
-    config = ga.GAConfig(
-        population=24,
-        num_intermediate=scene.intermediate,
-        motion_samples=2,
-        refine_every=2,
-        refine_top=2,
-        refine_steps=3,
-    )
+    # a solve's config at conftest.SMALL, refining inside: without the refinement it is the
+    # pinned test's program (its chunk of 25 from the shared cache, below)
+    plain_config = settings.resolve(scene, **SMALL).config
+    config = plain_config._replace(refine_every=2, refine_top=2, refine_steps=3)
     params = ga.make_params(horizon=12)
     before = ga.run_chunk._cache_size()
     state, metrics = ga.run(
@@ -180,10 +177,9 @@ def test_memetic_compiles_once_and_refines_inside(configs):
         jax.random.key(0),
         problem,
         params,
-        config._replace(refine_every=0),
+        plain_config,
         generations=12,
         stall_generations=100,
-        chunk=4,
     )
     assert not np.array_equal(np.asarray(plain.population.task), np.asarray(state.population.task))
 

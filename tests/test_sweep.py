@@ -27,7 +27,8 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
     spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + SMALL))
     before = sweep_lib.chunk_batch._cache_size()
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    assert sweep_lib.chunk_batch._cache_size() == before + 1  # one program for the 4 runs
+    # one program for the 4 runs (none new where test_dask_sweep.py ran it in this process)
+    assert sweep_lib.chunk_batch._cache_size() - before in (0, 1)
     assert "4 runs in 1 compiled batch" in capsys.readouterr().out
     with open(tmp_path / "out" / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
