@@ -84,7 +84,7 @@ def bench(
     never = jnp.int32(2**30)
     key = jax.random.key(seed)
 
-    shape = jax.eval_shape(lambda: ga.init(key, problem, config))
+    shape = ga.init_shapes(problem, config)
     start = time.perf_counter()
     init = ga.lower_init(key, problem, config).compile()
     chunk = ga.run_chunk.lower(

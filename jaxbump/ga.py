@@ -46,6 +46,7 @@ __all__ = [
     "init",
     "init_inputs",
     "init_jit",
+    "init_shapes",
     "lower_init",
     "make_params",
     "run",
@@ -338,6 +339,13 @@ def init_jit(key, problem: Problem, config: GAConfig, seeds=None, start_tour=Non
     """`init`, compiled once per config and problem shape (seeds and start tour are traced)."""
     seeds, start_tour, k = init_inputs(problem, config, seeds, start_tour)
     return _init_program(key, problem, config, seeds, start_tour, k)
+
+
+def init_shapes(problem: Problem, config: GAConfig, start_tour=None) -> GAState:
+    """The GAState `init_jit` returns, as ShapeDtypeStructs: traced once per config and
+    problem shape (the trace the compiled init then reuses), nothing computed."""
+    inputs = init_inputs(problem, config, None, start_tour)
+    return _init_program.eval_shape(jax.random.key(0), problem, config, *inputs)
 
 
 def lower_init(key, problem: Problem, config: GAConfig, seeds=None, start_tour=None):

@@ -18,16 +18,16 @@ class MemoryNeeded(RuntimeError):
 def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=None) -> int:
     """Bytes one compiled chunk of generations needs: its arguments, outputs and temporaries,
     by XLA's own account of the compiled program (nothing is allocated to find out, and the
-    compiled chunk is the one `run` then calls, from the compilation cache)."""
-    state = jax.eval_shape(
-        lambda k: ga.init(k, problem, config, None, start_tour), jax.random.key(0)
-    )
+    compiled chunk is the one `run` then calls, from the compilation cache). The chunk is
+    lowered for the state the lowered init returns (its `out_info`), so that nothing is traced
+    that a second solve of the same shapes would trace again."""
+    init = ga.lower_init(jax.random.key(0), problem, config, None, start_tour)
     params = make_params()
     stats = []
     for lowered in (
-        ga.lower_init(jax.random.key(0), problem, config, None, start_tour),
+        init,
         ga.run_chunk.lower(
-            state, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
+            init.out_info, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
         ),
     ):
         m = lowered.compile().memory_analysis()

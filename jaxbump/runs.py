@@ -134,9 +134,7 @@ def fixed_tour_list(j: Job):
 def load_checkpoint(folder, j: Job) -> checkpoint_lib.Checkpoint:
     """The newest checkpoint in `folder`, checked against this job (checkpoint.load)."""
     problem, config = j.problem, j.config
-    template = jax.eval_shape(
-        lambda k: ga.init(k, problem, config, None, j.starts[0]), jax.random.key(0)
-    )
+    template = ga.init_shapes(problem, config, j.starts[0])
     return checkpoint_lib.load(
         folder, problem=problem, settings=j.settings, template=template, tour=fixed_tour_list(j)
     )

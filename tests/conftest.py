@@ -56,6 +56,40 @@ elbow_flip = false
 """
 
 
+# The files that take longest on 2 cores from a clean cache, longest first; the rest follow in
+# their own order. xdist hands whole files to the workers (--dist loadfile, pyproject.toml) in
+# collection order (--no-loadscope-reorder): the long ones start first and short ones fill the
+# end, so that no worker runs one long file alone at the end (longest processing time first).
+# test_pinned.py and test_colliding.py open: no program in common, so the two workers do not
+# compile the same one at the same time; the later files load scene 1's from the cache.
+LONGEST_FIRST = (
+    "test_pinned.py",
+    "test_colliding.py",
+    "test_islands.py",
+    "test_ga.py",
+    "test_refine.py",
+    "test_cluster.py",
+    "test_notebook_02.py",
+    "test_sweep.py",
+    "test_constraint.py",
+    "test_choose.py",
+    "test_checkpoint.py",
+    "test_oracle.py",
+    "test_wheel.py",
+    "test_cache.py",
+    "test_cli.py",
+    "test_guards.py",
+    "test_dask_sweep.py",
+    "test_notebook_01.py",
+    "test_export.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: within a file
+
+
 @pytest.fixture(scope="session")
 def configs():
     return CONFIGS

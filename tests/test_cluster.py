@@ -6,11 +6,12 @@ import itertools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from conftest import SMALL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaxbump import candidates, cluster, ga, kinematics, load_scene, objective
 from jaxbump import chromosome as chrom_lib
-from jaxbump import cluster, ga, kinematics, load_scene, objective
 from jaxbump.chromosome import decode, random_chromosome, repair
 from jaxbump.problem import make_problem
 
@@ -23,6 +24,9 @@ random_repaired = jax.jit(
 )
 leg_cost = jax.jit(cluster.leg_cost, static_argnums=4)
 search_terms = jax.jit(chrom_lib.search_terms, static_argnums=2)  # one program, not one per op
+# The cluster DP's sizes in a solve at conftest.SMALL (cluster_seed candidates per task, motion
+# samples, detours): the tests below on Scene II share the pinned test's compiled programs.
+SOLVE_DP = (SMALL["cluster_seed"], cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS)
 
 
 def _cycle_cost(node, edge, x):
@@ -182,19 +186,23 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     r = scene.intermediate
+    num, samples, _ = SOLVE_DP  # test_seed_plans' seed_plan program
     for k in jax.random.split(jax.random.key(11), 2):
         chrom = random_repaired(k, problem, r)
-        seeded, cost = cluster.seed_plan_jit(k, problem, chrom, 8, 4)
+        seeded, cost = cluster.seed_plan_jit(k, problem, chrom, num, samples)
         np.testing.assert_array_equal(np.asarray(seeded.tour), np.asarray(chrom.tour))
         direct = chrom._replace(inter=jnp.zeros_like(chrom.inter))
         task = direct.task[direct.tour]
-        legs = [leg_cost(problem, task[i], task[(i + 1) % 4], direct.inter[0], 4) for i in range(4)]
+        legs = [
+            leg_cost(problem, task[i], task[(i + 1) % 4], direct.inter[0], samples)
+            for i in range(4)
+        ]
         nodes = float(jnp.sum(objective.config_flatness(problem, task)))
         own = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in legs)
         own += cluster.VIOLATION_PRICE * nodes
         assert float(cost) <= own * (1 + 1e-5) + 1e-3
         own_legs = [
-            leg_cost(problem, task[i], task[(i + 1) % 4], chrom.inter[chrom.tour[i]], 4)
+            leg_cost(problem, task[i], task[(i + 1) % 4], chrom.inter[chrom.tour[i]], samples)
             for i in range(4)
         ]
         with_offsets = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in own_legs)
@@ -205,7 +213,7 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         )
         np.testing.assert_allclose(tips, problem.tasks[plan.tour], atol=1e-5)
         # the DP's cost is the search's own (time, violation) of the seed
-        config = ga.GAConfig(population=2, num_intermediate=r, motion_samples=4)
+        config = ga.GAConfig(population=2, num_intermediate=r, motion_samples=samples)
         _, v = search_terms(problem, seeded, config)
         want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
         assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
@@ -218,15 +226,16 @@ def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
     problem = make_problem(scene)
     chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
     key = jax.random.key(8)
-    plans, costs = cluster.seed_plans_jit(key, problem, chrom, 8, 4, 16, 5)
-    one, cost = cluster.seed_plan_jit(key, problem, chrom, 8, 4)
+    top = candidates.FINAL_DP_PLANS
+    plans, costs = cluster.seed_plans_jit(key, problem, chrom, *SOLVE_DP, top)
+    one, cost = cluster.seed_plan_jit(key, problem, chrom, *SOLVE_DP[:2])
     costs = np.asarray(costs)
-    assert costs.shape == (5,) and (np.diff(costs) >= 0).all()
+    assert costs.shape == (top,) and (np.diff(costs) >= 0).all()
     assert abs(float(cost) - costs[0]) <= 1e-6 * costs[0]
     for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(plans), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b[0]))
     first = []
-    for i in range(5):
+    for i in range(top):
         p = decode(problem, chrom_lib.take(plans, i), "keyed")
         np.testing.assert_array_equal(np.asarray(p.tour), np.asarray(chrom.tour))
         tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
@@ -234,7 +243,7 @@ def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
         )
         np.testing.assert_allclose(tips, problem.tasks[p.tour], atol=1e-5)
         first.append(tuple(np.asarray(p.task_configs[0]).round(6)))
-    assert len(set(first)) == 5
+    assert len(set(first)) == top
 
 
 @settings(max_examples=30, deadline=None)
@@ -250,7 +259,7 @@ def test_fold_signature_is_the_sign_of_every_joint_after_the_first(n, seed):
 
 
 def test_fold_plans_are_the_cheapest_cycle_of_every_signature(configs):
-    """fold_plans against brute force over every choice of 6 candidates at each of Scene II's 4
+    """fold_plans against brute force over every choice of 16 candidates at each of Scene II's 4
     positions, on the same legs (`_tour_legs` with the same key): per fold signature, the
     cheapest cycle whose every candidate has that signature (inf where a position has none),
     and each plan's configurations are that cycle's, tips on their points."""
@@ -258,9 +267,9 @@ def test_fold_plans_are_the_cheapest_cycle_of_every_signature(configs):
     problem = make_problem(scene)
     chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
     key = jax.random.key(3)
-    plans, costs = cluster.fold_plans_jit(key, problem, chrom, 6, 4, 8)
+    plans, costs = cluster.fold_plans_jit(key, problem, chrom, *SOLVE_DP)
     legs = jax.jit(cluster._tour_legs, static_argnums=(3, 4, 5))
-    cands, node, _, edge, _ = (np.asarray(x) for x in legs(key, problem, chrom, 6, 4, 8))
+    cands, node, _, edge, _ = (np.asarray(x) for x in legs(key, problem, chrom, *SOLVE_DP))
     folds = np.asarray(cluster.fold_signature(jnp.asarray(cands)))
     m, c = node.shape
     best = {}

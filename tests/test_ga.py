@@ -264,8 +264,9 @@ def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys, tmp_
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1
     assert "population 16 needs about" in err and "GiB are available" in err
+    # the estimate is the compiled programs' own (the solve's init and chunk, from the cache),
+    # more than the 16 KiB above
     problem = make_problem(load_scene(configs / "scene1.toml"))
-    config = ga.GAConfig(population=16, num_intermediate=2)
-    small = memory.memory_needed(problem, config, 25)
-    large = memory.memory_needed(problem, config._replace(population=6000), 25)
-    assert 0 < small < large
+    config = settings.resolve(load_scene(configs / "scene1.toml"), **SMALL).config
+    need = memory.memory_needed(problem, config, 25)
+    assert 0.9 * 2**14 < need
