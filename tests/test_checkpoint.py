@@ -14,6 +14,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import small_scene
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -23,7 +24,8 @@ from jaxbump.problem import make_problem
 from jaxbump.settings import config_of
 from jaxbump.settings import of_scene as solve_settings
 
-# conftest.SMALL's population (the pinned test's compiled GA), two chunks of generations a run
+# conftest.SMALL's population (the pinned test's compiled GA), two chunks of generations a run;
+# the scene is small_scene's copy of scene 1 (SMALL's cluster seed: the pinned test's DP)
 FLAGS = ["--population", "16", "--generations", "50", "--seed", "4", "--quiet"]
 
 
@@ -38,7 +40,8 @@ def killed(configs, tmp_path_factory):
     """A solve of scene 1 killed (SIGKILL) right after its first checkpoint; its folder."""
     root = tmp_path_factory.mktemp("killed")
     ck = root / "ck"
-    cmd = [sys.executable, "-m", "jaxbump.cli", "solve", str(configs / "scene1.toml")]
+    scene, _ = small_scene(root, "scene1")
+    cmd = [sys.executable, "-m", "jaxbump.cli", "solve", str(scene)]
     cmd += ["--out", str(root / "never"), "--checkpoint", str(ck), "--checkpoint-every", "1"]
     log = root / "stderr.txt"
     with open(log, "wb") as err:
@@ -58,7 +61,7 @@ def killed(configs, tmp_path_factory):
 def test_resume_after_kill_is_bit_identical(configs, killed, tmp_path):
     meta = json.loads(checkpoint.latest(killed).read_text())
     assert meta["run"] == 0 and 0 < meta["generation"] < 50  # stopped inside the first run
-    scene = str(configs / "scene1.toml")
+    scene = str(killed.parent / "scene1.toml")  # the killed solve's scene file
     assert main(["solve", scene, "--out", str(tmp_path / "resumed"), "--resume", str(killed)]) == 0
     assert main(["solve", scene, "--out", str(tmp_path / "whole")] + FLAGS) == 0
     resumed, whole = (

@@ -65,7 +65,8 @@ def test_the_wheel_installs_and_runs_without_the_source_tree(tmp_path):
     assert len(result["tour"]) == 3 and result["cycle_time"] > 0
     assert (work / "out" / "trajectory.csv").exists() == result["collision_free"]
 
-    bench = ["bench", str(scene), "--population", "32", "--generations", "2", "--repeats", "1"]
+    # the compiled init and chunk of 25 generations of the pinned test's solve (the cache)
+    bench = ["bench", str(scene), "--population", "16", "--generations", "25", "--repeats", "1"]
     last = run([bin_dir / "jaxbump", *bench, "--json"], work, env=env).strip().splitlines()[-1]
     figures = json.loads(last)
     assert figures["numpy_peer"] == "run" and figures["numpy_evaluations_per_s"] > 0
