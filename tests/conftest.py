@@ -42,9 +42,17 @@ def small_scene(folder: Path, name: str) -> tuple[Path, list[str]]:
     return path, args
 
 
+def small_config(scene):
+    """The GAConfig of a solve of `scene` with SMALL: GA unit tests on it (chunks of 25
+    generations, the solve's) run the pinned test's compiled init and chunk."""
+    from jaxbump.settings import resolve
+
+    return resolve(scene, **SMALL).config
+
+
 # The sweeps' small GA, without motion samples ([ga] of a sweep spec): tests/test_sweep.py's
-# scene 1 x 2 seeds x 2 rates and tests/test_dask_sweep.py's batches of scenes 1 and 2 the same
-# way are one compiled program per scene.
+# scene 1 x 2 seeds x 2 rates and each of tests/test_dask_sweep.py's batches of 4 runs of scene 1
+# are one compiled program.
 SWEEP_GA = """[ga]
 population = 16
 generations = 6

@@ -12,14 +12,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from collision_oracle import collides
-from conftest import SMALL
+from conftest import small_config
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxbump import constraint, ga, generate, load_scene, operators, solve
 from jaxbump.problem import make_problem
 from jaxbump.scene import parse_scene
-from jaxbump.settings import resolve
 
 TOL = constraint.FEASIBLE_VIOLATION
 DEB = ga.GAConfig(population=8, num_intermediate=2, constraint="deb")
@@ -77,7 +76,7 @@ def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(confi
     problem = make_problem(scene)
     # a solve's config at conftest.SMALL (two elites; "penalty" is the default rule, so that
     # case runs the pinned test's compiled programs), one generation of its chunk
-    config = resolve(scene, **SMALL).config._replace(constraint=rule)
+    config = small_config(scene)._replace(constraint=rule)
     assert config.elitism == 2 and config.population == 16
     state = ga.init_jit(jax.random.key(0), problem, config)
     energy = jnp.linspace(0.01, 0.02, 16).at[3].set(100.0)

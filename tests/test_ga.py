@@ -2,10 +2,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import SMALL
+from conftest import SMALL, small_config
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, load_scene, memory, settings, solve
+from jaxbump import ga, load_scene, memory, solve
 from jaxbump.checker import verify
 from jaxbump.problem import make_problem
 
@@ -20,7 +20,7 @@ def _setup(scene, **kw):
     25 generations are the pinned test's compiled programs, from the shared cache) with `kw`
     replaced, and rates of our own."""
     problem = make_problem(scene)
-    config = settings.resolve(scene, **SMALL).config._replace(**kw)
+    config = small_config(scene)._replace(**kw)
     return problem, config, ga.make_params(0.75, 0.035, 0.3, 50)
 
 
@@ -266,7 +266,6 @@ def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys, tmp_
     assert "population 16 needs about" in err and "GiB are available" in err
     # the estimate is the compiled programs' own (the solve's init and chunk, from the cache),
     # more than the 16 KiB above
-    problem = make_problem(load_scene(configs / "scene1.toml"))
-    config = settings.resolve(load_scene(configs / "scene1.toml"), **SMALL).config
+    problem, config, _ = _setup(load_scene(configs / "scene1.toml"))
     need = memory.memory_needed(problem, config, 25)
     assert 0.9 * 2**14 < need

@@ -8,10 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import SMALL
+from conftest import SMALL, small_config
 
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, gradient, settings, solver
+from jaxbump import ga, gradient, solver
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
 from jaxbump.result import load_result
@@ -157,7 +157,7 @@ def test_memetic_compiles_once_and_refines_inside(configs):
     problem = make_problem(scene)
     # a solve's config at conftest.SMALL, refining inside: without the refinement it is the
     # pinned test's program (its chunk of 25 from the shared cache, below)
-    plain_config = settings.resolve(scene, **SMALL).config
+    plain_config = small_config(scene)
     config = plain_config._replace(refine_every=2, refine_top=2, refine_steps=3)
     params = ga.make_params(horizon=12)
     before = ga.run_chunk._cache_size()

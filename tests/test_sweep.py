@@ -15,8 +15,6 @@ from jaxbump.problem import make_problem
 from jaxbump.runs import start_tours
 from jaxbump.settings import config_of
 
-SMALL = SWEEP_GA  # test_dask_sweep.py's batches of scene 1 are this file's program
-
 
 def spec_text(configs, body):
     return f'scenes = ["{configs / "scene1.toml"}"]\n' + body
@@ -24,7 +22,7 @@ def spec_text(configs, body):
 
 def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
     spec = tmp_path / "spec.toml"
-    spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + SMALL))
+    spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + SWEEP_GA))
     before = sweep_lib.chunk_batch._cache_size()
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     # one program for the 4 runs (none new where test_dask_sweep.py ran it in this process)
