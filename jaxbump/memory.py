@@ -19,18 +19,23 @@ def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=Non
     """Bytes one compiled chunk of generations needs: its arguments, outputs and temporaries,
     by XLA's own account of the compiled program (nothing is allocated to find out, and the
     compiled chunk is the one `run` then calls, from the compilation cache). The chunk is
-    lowered for the state the lowered init returns (its `out_info`), so that nothing is traced
+    lowered for the state the compiled init returns (its `out_info`, and on several devices its
+    output shardings: the chunk `run` calls, not a second program), so that nothing is traced
     that a second solve of the same shapes would trace again."""
-    init = ga.lower_init(jax.random.key(0), problem, config, None, start_tour)
-    params = make_params()
+    lowered = ga.lower_init(jax.random.key(0), problem, config, None, start_tour)
+    init, state = lowered.compile(), lowered.out_info
+    if config.devices > 1:  # the state `run` passes lives on the mesh: lower the chunk for that
+        state = jax.tree_util.tree_map(
+            lambda s, sharding: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding),
+            state,
+            init.output_shardings,
+        )
+    chunk_program = ga.run_chunk.lower(
+        state, problem, make_params(), jnp.int32(1), jnp.int32(1), config=config, length=chunk
+    ).compile()
     stats = []
-    for lowered in (
-        init,
-        ga.run_chunk.lower(
-            init.out_info, problem, params, jnp.int32(1), jnp.int32(1), config=config, length=chunk
-        ),
-    ):
-        m = lowered.compile().memory_analysis()
+    for compiled in (init, chunk_program):
+        m = compiled.memory_analysis()
         if m is None:
             return 0
         stats.append(program_bytes(m))

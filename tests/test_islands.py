@@ -109,6 +109,17 @@ def test_settings_that_cannot_fit_are_refused(scene1, kw, message):
 SCRIPT = """
 import json, sys
 import jax
+import jax.monitoring
+
+chunk_programs = []  # one entry per executable of the chunk a solve gets (compiled or cached)
+
+
+def count(event, seconds, fun_name="", **_):
+    if event.endswith("backend_compile_duration") and fun_name == "jit(chunk_generations)":
+        chunk_programs[-1] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(count)
 from jaxbump import ga, load_scene
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
@@ -116,16 +127,17 @@ from jaxbump.settings import config_of, of_scene
 
 scene_path, out = sys.argv[1], sys.argv[2]
 small = ["--population", "16", "--generations", "4", "--runs", "1", "--quiet"]
-codes = [
-    main(["solve", scene_path, "--out", out + "/global", "--devices", "2", *small]),
-    main(["solve", scene_path, "--out", out + "/islands", "--devices", "2", "--islands", "4",
-          *small]),
-]
+codes = []
+for name, extra in (("global", []), ("islands", ["--islands", "4"])):
+    chunk_programs.append(0)
+    codes.append(main(["solve", scene_path, "--out", f"{out}/{name}", "--devices", "2", *extra,
+                       *small]))
 scene = load_scene(scene_path)
 config = config_of(scene, of_scene(scene, population=16), devices=2)
 state = ga.init_jit(jax.random.key(0), make_problem(scene), config)
 print(json.dumps({
     "codes": codes,
+    "chunk_programs": chunk_programs,
     "visible": jax.device_count(),
     "population_on": len(state.population.task.sharding.device_set),
     "energy_on": len(state.energy.sharding.device_set),
@@ -148,6 +160,9 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
     assert proc.returncode == 0, proc.stderr[-3000:]
     info = json.loads(proc.stdout.strip().splitlines()[-1])
     assert info["codes"] == [0, 0] and info["visible"] == 2
+    # the memory check compiles the chunk the run then calls, for the state on the mesh: one
+    # program a solve (it once lowered a second one, for the state on one device)
+    assert info["chunk_programs"] == [1, 1]
     # the population really lives on both devices, half each
     assert info["population_on"] == 2 and info["energy_on"] == 2
     assert info["shard_rows"] == [8, 8]
