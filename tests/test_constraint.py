@@ -80,7 +80,9 @@ def test_elitism_keeps_a_feasible_parent_over_lower_energy_infeasible_ones(confi
     assert config.elitism == 2 and config.population == 16
     state = ga.init_jit(jax.random.key(0), problem, config)
     energy = jnp.linspace(0.01, 0.02, 16).at[3].set(100.0)
-    violation = jnp.full(16, 0.5).at[3].set(0.0)
+    # float32, not weak-typed like jnp.full(16, 0.5): a weak-typed leaf of the state is
+    # another program, not the pinned test's chunk
+    violation = jnp.full(16, 0.5, jnp.float32).at[3].set(0.0)
     state = state._replace(
         energy=energy, violation=violation, fitness=constraint.fitness_of(energy, violation, config)
     )

@@ -1,7 +1,8 @@
 """A solve whose objective turns NaN or infinite stops with one line naming the term and
 writes nothing (issue 9). The NaN is injected into one term of eq. 9 at trace time; the
 population sizes are unique to this file so that no program compiled elsewhere is reused, and
-the search is the plain one (no motion samples, no 2-opt) to keep the compiles short."""
+the search is the paper's (preset "paper": no motion samples, 2-opt, repair or elitism) to keep
+the compiles short."""
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from jaxbump.cli import main
 from jaxbump.guard import ObjectiveError
 from jaxbump.solver import solve
 
-PLAIN = "\nmotion_samples = 0\ntwo_opt = 0\nruns = 1\n"
+PLAIN = '\npreset = "paper"\nruns = 1\n'
 
 
 def test_a_nan_term_stops_the_solve_and_is_named(configs, monkeypatch):
@@ -19,7 +20,7 @@ def test_a_nan_term_stops_the_solve_and_is_named(configs, monkeypatch):
     real = objective.position_error
     monkeypatch.setattr(objective, "position_error", lambda p, plan: real(p, plan) * np.nan)
     with pytest.raises(ObjectiveError) as info:
-        solve(scene, population=34, generations=30, runs=1, motion_samples=0, two_opt=0)
+        solve(scene, population=34, generations=30, runs=1, preset="paper")
     msg = str(info.value)
     assert "position error D (eq. 8) = nan" in msg
     assert "for every individual (run 1, generation 25)" in msg

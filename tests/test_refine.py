@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import SMALL, small_config
+from conftest import SMALL, small_config, small_scene
 
 from jaxbump import chromosome as chrom_lib
 from jaxbump import ga, gradient, solver
@@ -16,6 +16,7 @@ from jaxbump.cli import main
 from jaxbump.problem import make_problem
 from jaxbump.result import load_result
 from jaxbump.scene import load_scene
+from jaxbump.settings import resolve
 
 
 @pytest.fixture(scope="module")
@@ -155,75 +156,47 @@ def test_exact_checker_guards_acceptance(configs, monkeypatch):
 def test_memetic_compiles_once_and_refines_inside(configs):
     scene = load_scene(configs / "scene1.toml")
     problem = make_problem(scene)
-    # a solve's config at conftest.SMALL, refining inside: without the refinement it is the
-    # pinned test's program (its chunk of 25 from the shared cache, below)
+    # the memetic solve's config at conftest.SMALL (test_cli_variant_and_compare's and
+    # notebook 02's memetic run: one compiled chunk of 25 for all three); without the
+    # refinement it is the pinned test's program
+    config = resolve(scene, variant="memetic", **SMALL).config
     plain_config = small_config(scene)
-    config = plain_config._replace(refine_every=2, refine_top=2, refine_steps=3)
-    params = ga.make_params(horizon=12)
+    assert config.refine_every == 25 and config._replace(refine_every=0) == plain_config
+    params = ga.make_params(horizon=50)
     before = ga.run_chunk._cache_size()
     state, metrics = ga.run(
-        jax.random.key(0),
-        problem,
-        params,
-        config,
-        generations=12,
-        stall_generations=100,
-        chunk=4,
+        jax.random.key(0), problem, params, config, generations=50, stall_generations=100
     )
-    assert ga.run_chunk._cache_size() == before + 1  # 3 chunks, one compilation
-    assert int(state.generation) == 12 and np.all(np.isfinite(metrics.best_energy))
+    # 2 chunks of 25, at most one compilation (none when an earlier test of this process
+    # compiled the same chunk)
+    assert ga.run_chunk._cache_size() <= before + 1
+    assert int(state.generation) == 50 and np.all(np.isfinite(metrics.best_energy))
     # The refinement is really in the loop: the same run without it differs.
     plain, _ = ga.run(
-        jax.random.key(0),
-        problem,
-        params,
-        plain_config,
-        generations=12,
-        stall_generations=100,
+        jax.random.key(0), problem, params, plain_config, generations=50, stall_generations=100
     )
     assert not np.array_equal(np.asarray(plain.population.task), np.asarray(state.population.task))
 
 
-def test_cli_variant_and_compare(configs, tmp_path, capsys):
+def test_cli_variant_and_compare(tmp_path, capsys):
     out = tmp_path / "solve"
-    # the suite's small GA (conftest.SMALL's population and generations): its programs are
-    # compiled once for every test on scene 1
-    args = ["--population", "16", "--generations", "4", "--quiet"]
-    assert (
-        main(
-            [
-                "solve",
-                str(configs / "scene1.toml"),
-                "--out",
-                str(out),
-                "--variant",
-                "ga+refine",
-                *args,
-            ]
-        )
-        == 0
-    )
+    # the suite's small solve of scene 1 (conftest.small_scene): its GA and cluster programs
+    # are the pinned test's, from the shared cache
+    scene_file, args = small_scene(tmp_path, "scene1")
+    args = [*args, "--quiet"]
+    solve_args = ["solve", str(scene_file), "--out", str(out), "--variant", "ga+refine", *args]
+    assert main(solve_args) == 0
     doc = json.loads((out / "result.json").read_text())
     assert doc["variant"] == "ga+refine" and isinstance(doc["refinement"], str)
     assert list(doc)[-2:] == ["variant", "refinement"]
     assert load_result(out / "result.json").refinement == doc["refinement"]
     cmp_dir = tmp_path / "cmp"
-    assert (
-        main(
-            ["compare", str(configs / "scene1.toml"), "--seeds", "0", "--out", str(cmp_dir), *args]
-        )
-        == 0
-    )
+    assert main(["compare", str(scene_file), "--seeds", "0", "--out", str(cmp_dir), *args]) == 0
     table = capsys.readouterr().out
     for variant in ("ga", "ga+refine", "memetic"):
         assert variant in table
     lines = (cmp_dir / "compare.csv").read_text().splitlines()
     assert lines[0].startswith("variant,seed,tour,cycle_time") and len(lines) == 4
     assert (cmp_dir / "compare.png").stat().st_size > 10_000
-    assert (
-        main(["compare", str(configs / "scene1.toml"), "--seeds", "x", "--out", str(cmp_dir)]) == 2
-    )
-    assert (
-        main(["compare", str(configs / "scene1.toml"), "--variants", "gaa", "--out", str(cmp_dir)])
-        == 2
-    )
+    assert main(["compare", str(scene_file), "--seeds", "x", "--out", str(cmp_dir)]) == 2
+    assert main(["compare", str(scene_file), "--variants", "gaa", "--out", str(cmp_dir)]) == 2
