@@ -15,8 +15,8 @@ from conftest import ROOT
 from jaxbump import cache
 from jaxbump.result import write_atomic
 
-# A short solve of scene 1 (one run): the GA chunk, init, decoding and the checker compile. Prints
-# the result and how many compilations missed and hit the persistent cache.
+# A short solve of scene 1 (one run, the paper's GA): its chunk, init, decoding and the checker
+# compile. Prints the result and how many compilations missed and hit the persistent cache.
 _SCRIPT = """
 import json, sys
 import jax.monitoring as monitoring
@@ -30,9 +30,9 @@ monitoring.register_event_listener(listen)
 import jaxbump
 if sys.argv[2] == "solve":
     scene = jaxbump.load_scene(sys.argv[1])
-    # the cache is under test, not the search: no polish, no motion samples (fewer programs)
-    sol = jaxbump.solve(scene, seed=0, population=16, generations=4, runs=1, polish=0,
-                        motion_samples=0)
+    # the cache is under test, not the search: the paper's GA alone (no cluster seeding, no
+    # polish, no motion samples: the fewest programs)
+    sol = jaxbump.solve(scene, seed=0, population=16, generations=4, runs=1, preset="paper")
     found = {"cycle_time": sol.result.cycle_time, "tour": list(sol.result.tour)}
 else:  # one small program
     import jax, jax.numpy as jnp

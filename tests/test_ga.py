@@ -31,23 +31,24 @@ def _generations(state, problem, params, config, count):
     return ga.run_chunk(state, problem, params, until, jnp.int32(1000), config=config, length=25)
 
 
+# The paper's GA (preset "paper"'s operators) on conftest.SMALL's shapes: one init and chunk of
+# 25 for test_population_stays_valid[paper] and test_stall_termination.
+PAPER = dict(
+    encoding="paper",
+    selection="roulette",
+    mutation="reset",
+    crossover="one_point",
+    elitism=0,
+    repair=False,
+    motion_samples=0,
+    elbow_flip=False,
+    two_opt=0,
+)
+
+
 @pytest.mark.parametrize("preset", ["paper", "default"])
 def test_population_stays_valid(scene1, preset):
-    kw = (
-        {}
-        if preset == "default"
-        else dict(
-            encoding="paper",
-            selection="roulette",
-            mutation="reset",
-            crossover="one_point",
-            elitism=0,
-            repair=False,
-            motion_samples=0,
-            elbow_flip=False,
-            two_opt=0,
-        )
-    )
+    kw = {} if preset == "default" else PAPER
     problem, config, params = _setup(scene1, **kw)
     state = ga.init_jit(jax.random.key(0), problem, config)
     state, _ = _generations(state, problem, params, config, 5)
@@ -100,20 +101,15 @@ def test_determinism_and_chunk_independence(scene1):
 
 
 def test_stall_termination(scene1):
-    problem, config, _ = _setup(scene1)
-    # no crossover, no mutation: children are copies of selected parents, never better
+    # the paper's operators with no crossover and no mutation (and no elitism, repair or 2-opt
+    # to change a child): children are copies of selected parents, never better
+    problem, config, _ = _setup(scene1, **PAPER)
     frozen = ga.make_params(0.0, 0.0, 0.0, 100)
     state, hist = ga.run(
-        jax.random.key(1),
-        problem,
-        frozen,
-        config._replace(repair=False),
-        generations=500,
-        stall_generations=12,
-        chunk=5,
+        jax.random.key(1), problem, frozen, config, generations=500, stall_generations=12
     )
     assert int(state.stall) == 12
-    assert int(state.generation) == 12
+    assert int(state.generation) == 12  # the chunk of 25's steps after termination are no-ops
     assert len(hist.best_energy) == 12
 
 

@@ -31,6 +31,12 @@ def _config(scene, **kw):
     return ga.GAConfig(population=48, num_intermediate=scene.intermediate, **kw)
 
 
+def _three_islands(scene):
+    """Three islands of 16, migration every 5 generations, no repair or 2-opt: the next two
+    tests' config (one compiled init for both)."""
+    return _config(scene, islands=3, repair=False, two_opt=0, migrants=2, migration_every=5)
+
+
 def _rows(population):
     """Every individual as bytes (tour and genes), to find copies."""
     leaves = [np.asarray(x) for x in population]
@@ -50,8 +56,9 @@ def test_parents_come_from_their_own_island(selection):
 
 def test_a_generation_without_variation_copies_within_islands(scene1):
     """Crossover and mutation off, no repair or 2-opt: every child is a copy of a parent of
-    its own island (elitism included), so nothing crosses between islands but migrants."""
-    config = _config(scene1, islands=3, repair=False, two_opt=0, migration_every=1000)
+    its own island (elitism included), so nothing crosses between islands but migrants (the
+    step from generation 0 to 1 migrates nothing: migration_every is 5)."""
+    config = _three_islands(scene1)
     problem = make_problem(scene1)
     state = ga.init_jit(jax.random.key(0), problem, config)
     params = ga.make_params(0.0, 0.0, 0.3, 50)
@@ -67,7 +74,7 @@ def test_a_generation_without_variation_copies_within_islands(scene1):
 
 
 def test_migration_moves_the_best_of_each_island_to_the_next(scene1):
-    config = _config(scene1, islands=3, migrants=2, migration_every=5)
+    config = _three_islands(scene1)
     problem = make_problem(scene1)
     state = ga.init_jit(jax.random.key(3), problem, config)
     children, energy, fitness = state.population, state.energy, state.fitness

@@ -11,7 +11,7 @@ import venv
 import zipfile
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, small_scene
 
 pytestmark = pytest.mark.slow
 
@@ -57,8 +57,9 @@ def test_the_wheel_installs_and_runs_without_the_source_tree(tmp_path):
     version = run([bin_dir / "jaxbump", "--version"], work, env=env)
     assert version.strip() == "jaxbump 0.1.0"
 
-    scene = ROOT / "configs" / "scene1.toml"  # scenes are the user's input, not package data
-    small = ["--population", "16", "--generations", "4", "--runs", "1"]
+    # scenes are the user's input, not package data: a copy of scene 1 for the suite's small
+    # solve (conftest.small_scene), whose programs the cache holds from the pinned test
+    scene, small = small_scene(tmp_path, "scene1")
     solve = [bin_dir / "jaxbump", "solve", str(scene), "--out", "out", "--quiet", *small]
     run(solve, work, env=env, codes=(0, 3))  # 3: this short a run may end on a colliding plan
     result = json.loads((work / "out" / "result.json").read_text())
