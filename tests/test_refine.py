@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from conftest import SMALL, small_config, small_scene
 
+from jaxbump import candidates, ga, gradient, memetic, solver
 from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, gradient, solver
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
 from jaxbump.result import load_result
@@ -24,8 +24,14 @@ def scene3(configs):
     return load_scene(configs / "scene3.toml")
 
 
+REPAIRED_ROWS = 64
+
+
 def repaired(problem, scene, k, seed=0):
-    return _repaired(jax.random.key(seed), problem, k, scene.intermediate)
+    """k random chromosomes on their task points: the first k of REPAIRED_ROWS (one compiled
+    program for every k of a scene)."""
+    rows = _repaired(jax.random.key(seed), problem, REPAIRED_ROWS, scene.intermediate)
+    return jax.tree_util.tree_map(lambda x: x[:k], rows)
 
 
 @partial(jax.jit, static_argnums=(2, 3))
@@ -43,7 +49,7 @@ def test_surrogate_gradient_matches_finite_differences(scene3):
     scene = scene3.replace(continuous=True)  # no limits: no clipping kinks
     problem = make_problem(scene)
     config = gradient.RefineConfig(motion_samples=4)
-    pop = repaired(problem, scene, 64)
+    pop = repaired(problem, scene, REPAIRED_ROWS)
 
     # Tips on their points and no stretched or folded elbow (the snap's clip is a kink).
     misses = jax.jit(jax.vmap(lambda c: gradient._misses(problem, c, config)))(pop)
@@ -89,13 +95,27 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
         assert tc - 1e-3 <= smooth <= tc + moves * tau * np.log(scene3.num_joints) + 1e-3
 
 
+def _polish_config(scene):
+    """The refinement the solve's polish runs at conftest.SMALL (candidates.polish: a batch of
+    POLISH_BATCH, its short steps): the pinned test's compiled program for the scene."""
+    resolved = resolve(scene, **SMALL)
+    return memetic.refine_config(resolved.config)._replace(
+        steps=candidates.polish_steps(resolved.settings),
+        learning_rate=candidates.POLISH_LEARNING_RATE,
+    )
+
+
 @pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
 def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     problem = make_problem(scene3)
-    chroms = repaired(problem, scene3, 3, seed=1)
-    config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
+    if optimizer == "adam":  # the polish's
+        k, config = candidates.POLISH_BATCH, _polish_config(scene3)
+    else:
+        k = candidates.POLISH_BATCH
+        config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
+    chroms = repaired(problem, scene3, k, seed=1)
     out = gradient.refine(problem, chroms, config)
-    assert out.history.shape == (3, 30)
+    assert out.history.shape == (k, config.steps)
     np.testing.assert_array_equal(out.chromosome.tour, chroms.tour)  # the tour is fixed
     assert np.all(np.asarray(out.energy) <= np.asarray(out.start_energy))
     assert np.all(np.asarray(out.energy) < 0.999 * np.asarray(out.start_energy))
