@@ -90,6 +90,12 @@ def polish_steps(s: Settings) -> int:
     return POLISH_STEPS if s.generations >= POLISH_STEPS else POLISH_SHORT_STEPS
 
 
+def polish_config(config: GAConfig, steps: int = POLISH_STEPS):
+    """The refinement `polish` runs: the memetic one's (encoding, motion samples, price) with
+    `steps` Adam steps at POLISH_LEARNING_RATE."""
+    return memetic.refine_config(config)._replace(steps=steps, learning_rate=POLISH_LEARNING_RATE)
+
+
 def polish(
     problem, config: GAConfig, pool: chrom_lib.Chromosome, k: int, steps: int = POLISH_STEPS
 ):
@@ -113,9 +119,7 @@ def polish(
     order = order[distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     batches = -(-k // POLISH_BATCH)
     chosen = np.resize(order[:k], batches * POLISH_BATCH)
-    rconfig = memetic.refine_config(config)._replace(
-        steps=steps, learning_rate=POLISH_LEARNING_RATE
-    )
+    rconfig = polish_config(config, steps)
     refined = [
         refine(problem, rows(pool, part), rconfig).chromosome for part in np.split(chosen, batches)
     ]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import SMALL, small_config, small_scene
 
-from jaxbump import candidates, ga, gradient, memetic, solver
+from jaxbump import candidates, ga, gradient, solver
 from jaxbump import chromosome as chrom_lib
 from jaxbump.cli import main
 from jaxbump.problem import make_problem
@@ -95,23 +95,16 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
         assert tc - 1e-3 <= smooth <= tc + moves * tau * np.log(scene3.num_joints) + 1e-3
 
 
-def _polish_config(scene):
-    """The refinement the solve's polish runs at conftest.SMALL (candidates.polish: a batch of
-    POLISH_BATCH, its short steps): the pinned test's compiled program for the scene."""
-    resolved = resolve(scene, **SMALL)
-    return memetic.refine_config(resolved.config)._replace(
-        steps=candidates.polish_steps(resolved.settings),
-        learning_rate=candidates.POLISH_LEARNING_RATE,
-    )
-
-
 @pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
 def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     problem = make_problem(scene3)
-    if optimizer == "adam":  # the polish's
-        k, config = candidates.POLISH_BATCH, _polish_config(scene3)
+    k = candidates.POLISH_BATCH
+    if optimizer == "adam":  # the solve's polish at conftest.SMALL: the pinned test's program
+        resolved = resolve(scene3, **SMALL)
+        config = candidates.polish_config(
+            resolved.config, candidates.polish_steps(resolved.settings)
+        )
     else:
-        k = candidates.POLISH_BATCH
         config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
     chroms = repaired(problem, scene3, k, seed=1)
     out = gradient.refine(problem, chroms, config)
