@@ -53,6 +53,7 @@ __all__ = [
     "run_chunk",
     "step",
     "top_individuals",
+    "top_individuals_jit",
 ]
 
 
@@ -418,3 +419,8 @@ def top_individuals(state: GAState, k: int) -> Chromosome:
     rest = take(state.population, order)
     best = as_rows(state.best)
     return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)
+
+
+# top_individuals as one compiled program for the host loop (op by op it compiles some 20 small
+# programs for every new population shape).
+top_individuals_jit = jax.jit(top_individuals, static_argnums=1)

@@ -3,6 +3,9 @@ error that names the term, never a result (ObjectiveError; the CLI exits 1 with 
 
 from __future__ import annotations
 
+from functools import partial
+
+import jax
 import numpy as np
 
 from jaxbump import objective
@@ -16,18 +19,25 @@ class ObjectiveError(RuntimeError):
     the term."""
 
 
+@partial(jax.jit, static_argnames="motion_samples")
+def _terms(problem, plan: Plan, motion_samples: int):
+    """E's terms of `plan`, and the motion Flat when motion_samples > 0: one compiled program
+    (op by op, the guard compiled some 100 small programs on a solve's first plan)."""
+    t = objective.terms(problem, plan)
+    motion = objective.motion_flatness(problem, plan, motion_samples) if motion_samples else None
+    return t, motion
+
+
 def check_objective(scene: Scene, problem, plan: Plan, config: GAConfig, where: str):
     """Raise ObjectiveError naming every term of E that is not finite for `plan`."""
-    t = objective.terms(problem, plan)
+    t, motion = _terms(problem, plan, config.motion_samples)
     values = [
         ("cycle time tc (eq. 7)", t.cycle_time),
         ("Flat (eq. 5)", t.flatness),
         ("position error D (eq. 8)", t.position_error),
     ]
-    if config.motion_samples:
-        values.append(
-            ("motion Flat", objective.motion_flatness(problem, plan, config.motion_samples))
-        )
+    if motion is not None:
+        values.append(("motion Flat", motion))
     bad = [f"{name} = {float(v)}" for name, v in values if not np.isfinite(float(v))]
     if not bad and np.isfinite(float(t.energy)):
         return

@@ -105,7 +105,7 @@ def successive(
 
 def best_seeds(top, state, s: Settings):
     """The plain next-run seeds (no cluster seed): the run's `seeding_fraction` share of the
-    population, its best first (`top(state, k)`: ga.top_individuals, or its vmap for a batch),
+    population, its best first (`top(state, k)`: ga.top_individuals(_jit), or its vmap for a batch),
     or None when that share is no individual."""
     k = int(s.seeding_fraction * s.population)
     return top(state, k) if k > 0 else None
@@ -216,7 +216,7 @@ def run_all(
             start_tour=j.starts[min(run, 1)] if begin.tour is None else begin.tour,
         )
         total += int(state.generation)
-        candidates.append(ga.top_individuals(state, cand.NUM_CANDIDATES))
+        candidates.append(ga.top_individuals_jit(state, cand.NUM_CANDIDATES))
         return state
 
     def after_run(run, key, state) -> Start:
@@ -232,7 +232,7 @@ def run_all(
                 key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
             )
             return Start(seeds, seed_tour, fixed_params)
-        return Start(best_seeds(ga.top_individuals, state, s), tour, first_params(j))
+        return Start(best_seeds(ga.top_individuals_jit, state, s), tour, first_params(j))
 
     key, _ = successive(
         key,

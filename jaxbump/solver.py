@@ -160,7 +160,7 @@ def _retry(key, j: runs_lib.Job, pool):
         seeds=cand.rows(pool, best_first[:k]),
         start_tour=j.tour,
     )
-    pool = cand.joined(pool, ga.top_individuals(state, cand.NUM_CANDIDATES))
+    pool = cand.joined(pool, ga.top_individuals_jit(state, cand.NUM_CANDIDATES))
     plan, check, index = choose(j.scene, problem, retry, pool)
     return plan, check, index, pool, int(state.generation)
 
@@ -236,7 +236,7 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
 def make_result(scene, problem, plan: Plan, check: Verification, **info) -> Result:
     """A Result from a Plan: eq. 5-9 terms in float32 as the optimizer sees them, the rest from
     the exact check."""
-    terms = objective.terms(problem, plan)
+    terms = objective.terms_jit(problem, plan)
     return Result(
         scene=scene.name,
         tour=[int(t) + 1 for t in np.asarray(plan.tour)],
