@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from collision_oracle import collides
-from conftest import small_config
+from conftest import SMALL, small_config
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -100,10 +100,12 @@ def _without_weights(text: str) -> str:
 
 def test_schema_default_weights_give_a_collision_free_plan():
     """Weights [0.4, 0.3, 0.3] (no [objective] weights): w1 tc outweighs w2 Flat, so under the
-    paper's penalty a cut through an obstacle pays; constraint domination must not let it."""
-    text = _without_weights(generate.cluttered_scene(204, num_joints=3, num_tasks=4))
+    paper's penalty (violation_price 0) a cut through an obstacle pays; the default solve (its
+    violation price, the exact checker's choice) must not let it. A 4-joint, 4-task scene:
+    Scene II's shapes, so that the solve at conftest.SMALL runs the pinned test's programs."""
+    text = _without_weights(generate.cluttered_scene(204, num_joints=4, num_tasks=4))
     scene = parse_scene(text, source="generated")
     assert list(scene.weights) == [0.4, 0.3, 0.3]
-    sol = solve(scene, seed=0, population=60, generations=120, runs=1)
+    sol = solve(scene, seed=0, **SMALL)
     assert not collides(scene, sol.result.to_dict())
     assert sol.result.max_position_error < 2e-5 * scene.size
