@@ -104,11 +104,6 @@ def terms(problem: Problem, plan: Plan) -> Terms:
     return Terms(w[0] * tc + w[1] * flat + w[2] * d, tc, flat, d)
 
 
-# terms as one compiled program, for host code that reports on one plan (a result, the guard):
-# op by op, the terms compile some 100 small programs for every new scene shape.
-terms_jit = jax.jit(terms)
-
-
 def energy(problem: Problem, plan: Plan) -> jax.Array:
     """E = w1 tc + w2 Flat + w3 D (eq. 9)."""
     return terms(problem, plan).energy

@@ -236,7 +236,7 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
 def make_result(scene, problem, plan: Plan, check: Verification, **info) -> Result:
     """A Result from a Plan: eq. 5-9 terms in float32 as the optimizer sees them, the rest from
     the exact check."""
-    terms = objective.terms_jit(problem, plan)
+    terms = objective.terms(problem, plan)
     return Result(
         scene=scene.name,
         tour=[int(t) + 1 for t in np.asarray(plan.tour)],

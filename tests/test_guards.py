@@ -17,14 +17,12 @@ PLAIN = '\npreset = "paper"\nruns = 1\n'
 
 @pytest.fixture(autouse=True)
 def _unpatched_guard():
-    """The guard's and the result's terms are compiled once per plan shape, and a trace keeps
-    the term patched when it ran: those programs are dropped before and after every test, so
-    that no test (here or later in this process) checks a plan with another test's patch."""
-    for jitted in (guard._terms, objective.terms_jit):
-        jitted.clear_cache()
+    """The guard's terms are compiled once per plan shape, and a trace keeps the term patched
+    when it ran: that program is dropped before and after every test, so that no test (here or
+    later in this process) checks a plan with another test's patch."""
+    guard._terms.clear_cache()
     yield
-    for jitted in (guard._terms, objective.terms_jit):
-        jitted.clear_cache()
+    guard._terms.clear_cache()
 
 
 def test_a_nan_term_stops_the_solve_and_is_named(configs, monkeypatch):
