@@ -105,8 +105,8 @@ def successive(
 
 def best_seeds(top, state, s: Settings):
     """The plain next-run seeds (no cluster seed): the run's `seeding_fraction` share of the
-    population, its best first (`top(state, k)`: ga.top_individuals(_jit), or its vmap for a batch),
-    or None when that share is no individual."""
+    population, its best first (`top(state, k)`: ga.top_individuals_jit for a run, a jitted
+    vmap of ga.top_individuals for a sweep's batch), or None when that share is no individual."""
     k = int(s.seeding_fraction * s.population)
     return top(state, k) if k > 0 else None
 
