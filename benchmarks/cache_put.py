@@ -1,6 +1,6 @@
 """What one write to the persistent compilation cache costs with N entries already there: JAX's
 own file cache (jax._src.lru_cache.LRUCache with a size limit, which jaxbump used to get) against
-jaxbump's SharedDirectoryCache (jaxbump/cache.py). Entries of ENTRY_BYTES, like the small eager
+jaxbump's SharedDirectoryCache (tools/cache.py). Entries of ENTRY_BYTES, like the small eager
 programs that are most of a solve's ~300.
 
     python benchmarks/cache_put.py [--entries 250,1000,4000] [--puts 20]
@@ -38,7 +38,7 @@ def _median_ms(fn, keys) -> float:
 def measure(n: int, puts: int) -> dict:
     from jax._src.lru_cache import LRUCache
 
-    from jaxbump.cache import MAX_BYTES, SharedDirectoryCache
+    from jaxbump.tools.cache import MAX_BYTES, SharedDirectoryCache
 
     row = {"entries": n}
     value = b"y" * ENTRY_BYTES

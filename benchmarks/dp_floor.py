@@ -30,10 +30,11 @@ import jax.numpy as jnp
 import numpy as np
 from cli_args import parse_seeds  # benchmarks/, the script's folder
 
-from jaxbump import chromosome, cluster, objective
-from jaxbump.checker import verify
-from jaxbump.problem import make_problem
-from jaxbump.scene import load_scene
+from jaxbump.model import chromosome, objective
+from jaxbump.model.checker import verify
+from jaxbump.search import cluster
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import load_scene
 
 SIGMAS = (0.15, 0.5, 1.0, 2.0)
 MOTION_SAMPLES = 16

@@ -23,7 +23,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxbump import load_scene, plot, solve  # noqa: E402
+from jaxbump import load_scene, solve  # noqa: E402
+from jaxbump.tools import plot
 
 ROOT = Path(__file__).resolve().parents[1]
 

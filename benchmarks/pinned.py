@@ -39,7 +39,7 @@ SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
 def document(scene_name: str, seed: int, overrides: dict) -> dict:
     """The result document of one solve of configs/<scene_name>.toml, less `wall_time_s`."""
     from jaxbump import solve
-    from jaxbump.scene import load_scene
+    from jaxbump.world.scene import load_scene
 
     scene = load_scene(ROOT / "configs" / f"{scene_name}.toml")
     doc = solve(scene, seed=seed, **overrides).result.to_dict()

@@ -6,13 +6,13 @@
     python benchmarks/quality.py --long [--sets clutter] [--seeds 0-1] [--again]
                                         # long runs for the best known (where none is yet)
 
-Scenes are generated from fixed seeds (jaxbump.generate) and written to OUT/scenes/. For each
+Scenes are generated from fixed seeds (jaxbump.tools.generate) and written to OUT/scenes/. For each
 scene, preset and seed: the cycle time, its gap to the reference, whether the plan is ok
 (collision-free by the exact checker, max position error <= 1e-3 of the workspace size), and
 the wall time. `--schema-weights` drops each scene's [objective] weights, so the schema's
 defaults [0.4, 0.3, 0.3] apply (a scene written without an [objective] table); rows then say
 weights "schema". The set "paper" is the shipped configs/scene1-3.toml. References:
-jaxbump.oracle.two_link_optimum for "free2"; for "clutter" and "paper" the best ok cycle time
+jaxbump.tools.oracle.two_link_optimum for "free2"; for "clutter" and "paper" the best ok cycle time
 in benchmarks/quality_best_known.json (from --long runs or other verified runs), lowered
 whenever a run here finds better (the file is then updated and says so). OUT gets quality.csv
 (one row a run, written as it goes), quality.md (the summary table) and quality.png.
@@ -33,11 +33,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from cli_args import parse_seeds, parse_sets  # noqa: E402  (benchmarks/, the script's folder)
 
-from jaxbump import generate, oracle, solve  # noqa: E402
-from jaxbump.baseline import candidate_dp, euclidean_tour  # noqa: E402
-from jaxbump.objective import cycle_time  # noqa: E402
-from jaxbump.problem import make_problem  # noqa: E402
-from jaxbump.scene import parse_scene  # noqa: E402
+from jaxbump import solve  # noqa: E402
+from jaxbump.model.objective import cycle_time  # noqa: E402
+from jaxbump.search.baseline import candidate_dp, euclidean_tour  # noqa: E402
+from jaxbump.tools import generate, oracle
+from jaxbump.world.problem import make_problem  # noqa: E402
+from jaxbump.world.scene import parse_scene  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 BEST_KNOWN = HERE / "quality_best_known.json"

@@ -3,7 +3,7 @@
     python benchmarks/scale_solve.py [--grid 4x7,5x10,6x10,5x15,6x15] [--seed 0]
                                      [--out docs/scale]
 
-For each N x M in the grid, a cluttered scene from `jaxbump.generate.cluttered_scene(seed, N,
+For each N x M in the grid, a cluttered scene from `jaxbump.tools.generate.cluttered_scene(seed, N,
 M)` (4 convex obstacles, every task point with a collision-free configuration, weights as the
 shipped scenes) is solved with the default settings (`jaxbump solve SCENE`, no option), each
 in a process of its own so that its peak RSS is its own. Recorded: wall time (compilation
@@ -42,12 +42,13 @@ COLUMNS = (
 CHILD = r"""
 import json, resource, sys, time
 start = time.perf_counter()
-from jaxbump import cache
+from jaxbump.tools import cache
 cache.disable()
-from jaxbump import load_scene, memory
-from jaxbump.problem import make_problem
-from jaxbump.settings import config_of, of_scene
-from jaxbump.solver import solve
+from jaxbump import load_scene
+from jaxbump.evolution import memory
+from jaxbump.world.problem import make_problem
+from jaxbump.evolution.settings import config_of, of_scene
+from jaxbump.search.solver import solve
 scene = load_scene(sys.argv[1])
 s = of_scene(scene)
 need = memory.memory_needed(make_problem(scene), config_of(scene, s), 25)
@@ -81,7 +82,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(ROOT / "docs" / "scale"))
     args = parser.parse_args()
-    from jaxbump.generate import cluttered_scene
+    from jaxbump.tools.generate import cluttered_scene
 
     out = Path(args.out)
     (out / "scenes").mkdir(parents=True, exist_ok=True)

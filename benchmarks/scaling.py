@@ -22,11 +22,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxbump import ga
-from jaxbump.geometry import point_in_polygon, polygon_boundary_distance
-from jaxbump.problem import make_problem
-from jaxbump.scene import load_scene, parse_scene
-from jaxbump.settings import config_of, of_scene, params_of
+from jaxbump.evolution import ga
+from jaxbump.evolution.settings import config_of, of_scene, params_of
+from jaxbump.world.geometry import point_in_polygon, polygon_boundary_distance
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import load_scene, parse_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -57,7 +57,7 @@ def one(scene_path: str, seed: int, within: float) -> dict:
     import numpy as np
 
     import jaxbump
-    from jaxbump.scene import load_scene
+    from jaxbump.world.scene import load_scene
 
     scene = load_scene(scene_path)
     best = json.loads(BEST_KNOWN.read_text())[scene.name]["cycle_time"]

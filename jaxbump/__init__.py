@@ -7,18 +7,18 @@ surface, the arm as a polyline on it, and a GA over tour and configurations, all
 from importlib.metadata import PackageNotFoundError as _NotFound
 from importlib.metadata import version as _version
 
-from jaxbump import cache as _cache
-from jaxbump.checker import Verification, verify
-from jaxbump.chromosome import Chromosome
-from jaxbump.export import Trajectory, trajectory
-from jaxbump.ga import GAConfig, GAParams, GAState
-from jaxbump.gradient import RefineConfig, Refined, refine
-from jaxbump.objective import Terms, cycle_time, energy, flatness, position_error, terms
-from jaxbump.problem import Plan, Problem, make_problem
-from jaxbump.result import Result, ResultError, load_result
-from jaxbump.scene import Scene, SceneError, load_scene, parse_scene
-from jaxbump.solver import solve
-from jaxbump.surface import surface_height
+from jaxbump.evolution.ga import GAConfig, GAParams, GAState
+from jaxbump.evolution.gradient import RefineConfig, Refined, refine
+from jaxbump.model.checker import Verification, verify
+from jaxbump.model.chromosome import Chromosome
+from jaxbump.model.objective import Terms, cycle_time, energy, flatness, position_error, terms
+from jaxbump.search.result import Result, ResultError, load_result
+from jaxbump.search.solver import solve
+from jaxbump.tools import cache as _cache
+from jaxbump.tools.export import Trajectory, trajectory
+from jaxbump.world.problem import Plan, Problem, make_problem
+from jaxbump.world.scene import Scene, SceneError, load_scene, parse_scene
+from jaxbump.world.surface import surface_height
 
 _cache.enable_default()
 

@@ -8,7 +8,7 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 
-# One persistent XLA compilation cache for the whole run (jaxbump/cache.py, the one users get,
+# One persistent XLA compilation cache for the whole run (jaxbump/tools/cache.py, the one users get,
 # in a folder of its own): the xdist workers and the CLI subprocesses the tests start (they
 # inherit the environment) compile many of the same programs (a solve of scene 1 at a small
 # population, say); each is then compiled once, not once per process. JAXBUMP_TEST_CACHE=
@@ -45,7 +45,7 @@ def small_scene(folder: Path, name: str) -> tuple[Path, list[str]]:
 def small_config(scene):
     """The GAConfig of a solve of `scene` with SMALL: GA unit tests on it (chunks of 25
     generations, the solve's) run the pinned test's compiled init and chunk."""
-    from jaxbump.settings import resolve
+    from jaxbump.evolution.settings import resolve
 
     return resolve(scene, **SMALL).config
 

@@ -1,4 +1,4 @@
-"""The persistent compilation cache (jaxbump/cache.py): shared by processes, on by default, off
+"""The persistent compilation cache (tools/cache.py): shared by processes, on by default, off
 on request. Each case runs fresh interpreters, since the cache is per process state."""
 
 import json
@@ -12,8 +12,8 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 from conftest import ROOT
 
-from jaxbump import cache
-from jaxbump.result import write_atomic
+from jaxbump.search.result import write_atomic
+from jaxbump.tools import cache
 
 # A short solve of scene 1 (one run, the paper's GA): its chunk, init, decoding and the checker
 # compile. Prints the result and how many compilations missed and hit the persistent cache.
@@ -101,7 +101,7 @@ def test_a_cache_the_user_configured_is_left_alone(tmp_path):
 def test_cli_no_cache_and_the_cache_command(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "JAXBUMP_"))}
     env["JAXBUMP_CACHE_DIR"] = str(tmp_path / "xla")
-    cli = [sys.executable, "-m", "jaxbump.cli"]
+    cli = [sys.executable, "-m", "jaxbump.tools.cli"]
     out = subprocess.run(cli + ["cache"], env=env, capture_output=True, text=True, check=True)
     assert str(tmp_path / "xla") in out.stdout and "0 files" in out.stdout
     out = subprocess.run(

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from jaxbump import parse_scene, verify
-from jaxbump.checker import configuration_clearance
-from jaxbump.problem import Plan
+from jaxbump.model.checker import configuration_clearance
+from jaxbump.world.problem import Plan
 
 
 def _scene(obstacles="", width=0.0, limits=None, size=40.0):

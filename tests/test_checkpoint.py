@@ -1,4 +1,4 @@
-"""Checkpoint and resume (jaxbump/checkpoint.py): a solve killed mid-run and resumed ends with
+"""Checkpoint and resume (search/checkpoint.py): a solve killed mid-run and resumed ends with
 the result of an uninterrupted solve, bit for bit (wall time apart); damaged or mismatched
 checkpoints are refused with one line."""
 
@@ -18,11 +18,13 @@ from conftest import small_scene
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxbump import checkpoint, ga, load_scene
-from jaxbump.cli import main
-from jaxbump.problem import make_problem
-from jaxbump.settings import config_of
-from jaxbump.settings import of_scene as solve_settings
+from jaxbump import load_scene
+from jaxbump.evolution import ga
+from jaxbump.evolution.settings import config_of
+from jaxbump.evolution.settings import of_scene as solve_settings
+from jaxbump.search import checkpoint
+from jaxbump.tools.cli import main
+from jaxbump.world.problem import make_problem
 
 # conftest.SMALL's population (the pinned test's compiled GA), two chunks of generations a run;
 # the scene is small_scene's copy of scene 1 (SMALL's cluster seed: the pinned test's DP)
@@ -41,7 +43,7 @@ def killed(configs, tmp_path_factory):
     root = tmp_path_factory.mktemp("killed")
     ck = root / "ck"
     scene, _ = small_scene(root, "scene1")
-    cmd = [sys.executable, "-m", "jaxbump.cli", "solve", str(scene)]
+    cmd = [sys.executable, "-m", "jaxbump.tools.cli", "solve", str(scene)]
     cmd += ["--out", str(root / "never"), "--checkpoint", str(ck), "--checkpoint-every", "1"]
     log = root / "stderr.txt"
     with open(log, "wb") as err:

@@ -1,4 +1,4 @@
-"""`candidates.choose`, the plan a solve returns from its candidates, against an oracle that shares
+"""`pool.choose`, the plan a solve returns from its candidates, against an oracle that shares
 none of its code: shapely for collisions, NumPy for the cycle time (eq. 6-7) and the tip
 positions, brute force over the pool."""
 
@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 from collision_oracle import arm_points, collides
 
-from jaxbump import candidates, constraint, evaluation, ga, load_scene
-from jaxbump import chromosome as chrom_lib
-from jaxbump import settings as settings_lib
-from jaxbump.checker import POSITION_TOLERANCE
-from jaxbump.chromosome import decode
-from jaxbump.problem import make_problem
+from jaxbump import load_scene
+from jaxbump.evolution import constraint, evaluation, ga
+from jaxbump.evolution import settings as settings_lib
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model.checker import POSITION_TOLERANCE
+from jaxbump.model.chromosome import decode
+from jaxbump.search import pool as pool_lib
+from jaxbump.world.problem import make_problem
 
 
 def _oracle(scene, plan):
@@ -68,7 +70,7 @@ def test_choose_returns_the_fastest_collision_free_candidate_on_the_task_points(
     assert len(feasible) >= 2, "too few feasible candidates: pick another key"
     assert any(not free for free, _, t in facts if t < min(feasible))
     assert any(free and not on for free, on, t in facts if t < min(feasible))
-    plan, check, index = candidates.choose(scene, problem, config, pool)
+    plan, check, index = pool_lib.choose(scene, problem, config, pool)
     assert check.collision_free
     free, on, time = facts[int(index)]
     assert free and on
@@ -82,7 +84,7 @@ def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(poo
     sub = chrom_lib.take(pool, colliding)
     energy, violation = jax.jit(evaluation.population_terms, static_argnums=2)(problem, sub, config)
     first = int(np.argmin(np.asarray(constraint.order_key(energy, violation, config))))
-    _, check, index = candidates.choose(scene, problem, config, sub)
+    _, check, index = pool_lib.choose(scene, problem, config, sub)
     assert not check.collision_free
     assert int(index) == first
 
@@ -96,11 +98,11 @@ def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(p
         for x in jax.jit(evaluation.population_terms, static_argnums=2)(problem, pool, config)
     )
     times = np.array([t for _, _, t in facts])  # the oracle's (NumPy) cycle times
-    clear = violation <= candidates.POLISH_VIOLATION
+    clear = violation <= pool_lib.POLISH_VIOLATION
     assert clear.sum() > k and (~clear).any() and (times[~clear] < times[clear].max()).any()
     expected = [int(i) for i in np.argsort(np.where(clear, times, np.inf))[:k]]
     doubled = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[expected[0]][None]]), pool)
-    out = candidates.polish(problem, config, doubled, k, steps=25)
+    out = pool_lib.polish(problem, config, doubled, k, steps=25)
     size = doubled.tour.shape[0]
     assert out.tour.shape[0] == size + k
     for leaf, given in zip(out, doubled, strict=True):
@@ -108,8 +110,8 @@ def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(p
     refined = chrom_lib.take(out, jnp.arange(size, size + k))
     np.testing.assert_array_equal(np.asarray(refined.tour), np.asarray(pool.tour)[expected])
     # k not a multiple of POLISH_BATCH: k rows come back, the first batch the same as above
-    six = candidates.polish(problem, config, doubled, 6, steps=25)
-    assert candidates.POLISH_BATCH == 4 and six.tour.shape[0] == size + 6
+    six = pool_lib.polish(problem, config, doubled, 6, steps=25)
+    assert pool_lib.POLISH_BATCH == 4 and six.tour.shape[0] == size + 6
     for a, b in zip(six, out, strict=True):
         np.testing.assert_array_equal(np.asarray(a[: size + k]), np.asarray(b))
     e_new, _ = jax.jit(evaluation.population_terms, static_argnums=2)(problem, refined, config)
@@ -138,11 +140,11 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     candidate's tour and the same plans polished: every tip on its point (the oracle's
     kinematics), the polished ones at or below their starts by the search energy."""
     scene, problem, config, pool, _ = pool_and_scene
-    monkeypatch.setattr(candidates, "FINAL_DP_PLANS", 3)
-    monkeypatch.setattr(candidates, "FINAL_DP_ROUNDS", 1)
-    monkeypatch.setattr(candidates, "FINAL_FOLD_PLANS", False)
+    monkeypatch.setattr(pool_lib, "FINAL_DP_PLANS", 3)
+    monkeypatch.setattr(pool_lib, "FINAL_DP_ROUNDS", 1)
+    monkeypatch.setattr(pool_lib, "FINAL_FOLD_PLANS", False)
     s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)  # polish: the short steps
-    out = candidates.with_dp_plans(jax.random.key(1), problem, config, pool, s)
+    out = pool_lib.with_dp_plans(jax.random.key(1), problem, config, pool, s)
     size = pool.tour.shape[0]
     assert out.tour.shape[0] == size + 6
     for leaf, given in zip(out, pool, strict=True):
@@ -161,7 +163,7 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     e_new, violation_new = (np.asarray(x) for x in terms(problem, new, config))
     # polish() takes its starts fastest-clear first: the polished row j refines start order[j]
     times = np.array([_oracle(scene, chrom_lib.take(plans, i))[2] for i in range(3)])
-    order = np.lexsort((times, violation_new[:3] > candidates.POLISH_VIOLATION))
+    order = np.lexsort((times, violation_new[:3] > pool_lib.POLISH_VIOLATION))
     np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)
 
 
@@ -186,23 +188,23 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
     def fake_polish(problem, config, plans, k, steps=0):
         return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:k]]), plans)
 
-    monkeypatch.setattr(candidates.cluster, "seed_plans_jit", fake_dp)
-    monkeypatch.setattr(candidates, "polish", fake_polish)
-    monkeypatch.setattr(candidates, "FINAL_DP_PLANS", 2)
-    monkeypatch.setattr(candidates, "FINAL_DP_ROUNDS", 10)
-    monkeypatch.setattr(candidates, "FINAL_DP_PATIENCE", 3)
-    monkeypatch.setattr(candidates, "FINAL_FOLD_PLANS", False)
+    monkeypatch.setattr(pool_lib.cluster, "seed_plans_jit", fake_dp)
+    monkeypatch.setattr(pool_lib, "polish", fake_polish)
+    monkeypatch.setattr(pool_lib, "FINAL_DP_PLANS", 2)
+    monkeypatch.setattr(pool_lib, "FINAL_DP_ROUNDS", 10)
+    monkeypatch.setattr(pool_lib, "FINAL_DP_PATIENCE", 3)
+    monkeypatch.setattr(pool_lib, "FINAL_FOLD_PLANS", False)
     s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
-    out = candidates.with_dp_plans(jax.random.key(1), problem, config, rest, s)
+    out = pool_lib.with_dp_plans(jax.random.key(1), problem, config, rest, s)
     assert len(seen) == 1 + 3  # one round that improves, then three idle ones
     starts = [np.asarray(c.task) for c in seen]
     np.testing.assert_array_equal(starts[0], np.asarray(rest.task[0]))  # the given pool's best
     for later in starts[1:]:
         np.testing.assert_array_equal(later, np.asarray(best.task))  # the better one found
     assert out.tour.shape[0] == rest.tour.shape[0] + 4 * 2 * 2
-    monkeypatch.setattr(candidates, "FINAL_DP_PATIENCE", 20)
+    monkeypatch.setattr(pool_lib, "FINAL_DP_PATIENCE", 20)
     seen.clear()
-    candidates.with_dp_plans(jax.random.key(1), problem, config, rest, s)
+    pool_lib.with_dp_plans(jax.random.key(1), problem, config, rest, s)
     assert len(seen) == 10  # never idle long enough: every round runs
 
 
@@ -214,8 +216,8 @@ def test_fold_plans_join_the_pool_polished(pool_and_scene):
     s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
     best = chrom_lib.take(pool, 8)  # on its points (rows 0-7 are moved off theirs)
     key = jax.random.key(2)
-    out = candidates.with_fold_plans(key, problem, config, pool, best, s)
-    cluster = candidates.cluster
+    out = pool_lib.with_fold_plans(key, problem, config, pool, best, s)
+    cluster = pool_lib.cluster
     _, costs = cluster.fold_plans_jit(
         key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
     )
@@ -241,7 +243,7 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
     best = chrom_lib.take(pool, 8)
     key = jax.random.key(2)
-    cluster = candidates.cluster
+    cluster = pool_lib.cluster
     every, costs = cluster.fold_plans_jit(
         key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
     )
@@ -249,10 +251,10 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     finite = np.flatnonzero(np.isfinite(costs))
     assert finite.size >= 3
     cheapest = np.sort(finite[np.argsort(costs[finite])[:2]])
-    plans, polished = candidates.fold_plans(key, problem, config, best, s, 2)
+    plans, polished = pool_lib.fold_plans(key, problem, config, best, s, 2)
     assert plans.tour.shape[0] == polished.tour.shape[0] == 2
     for leaf, full in zip(plans, every, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf), np.asarray(full)[cheapest])
     assert (np.asarray(polished.tour) == np.asarray(best.tour)).all()
-    plans, _ = candidates.fold_plans(key, problem, config, best, s, 100)
+    plans, _ = pool_lib.fold_plans(key, problem, config, best, s, 100)
     assert plans.tour.shape[0] == finite.size

@@ -4,7 +4,7 @@ import sys
 
 from conftest import small_scene
 
-from jaxbump.cli import main
+from jaxbump.tools.cli import main
 
 
 def test_solve_verify_and_errors(configs, tmp_path, capsys):
@@ -43,7 +43,15 @@ def test_scene_error_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\n[workspace]\norigin = [0.0, 0.0]\nsize = 1.0\n')
     proc = subprocess.run(
-        [sys.executable, "-m", "jaxbump.cli", "solve", str(bad), "--out", str(tmp_path / "o")],
+        [
+            sys.executable,
+            "-m",
+            "jaxbump.tools.cli",
+            "solve",
+            str(bad),
+            "--out",
+            str(tmp_path / "o"),
+        ],
         capture_output=True,
         text=True,
     )
@@ -64,7 +72,7 @@ def test_bad_result_exits_2(configs, tmp_path):
 def test_every_subcommand_has_help(capsys):
     import pytest
 
-    from jaxbump.cli import build_parser
+    from jaxbump.tools.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert set(sub.choices) >= {"solve", "sweep", "compare", "plot", "verify", "export", "bench"}

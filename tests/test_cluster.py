@@ -1,4 +1,4 @@
-"""Cluster optimization (jaxbump/cluster.py): the min-plus DP against brute force over every
+"""Cluster optimization (jaxbump/search/cluster.py): the min-plus DP against brute force over every
 choice, and its operator never worse than the configurations it starts from."""
 
 import itertools
@@ -10,10 +10,13 @@ from conftest import SMALL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import candidates, cluster, ga, kinematics, load_scene, objective
-from jaxbump import chromosome as chrom_lib
-from jaxbump.chromosome import decode, random_chromosome, repair
-from jaxbump.problem import make_problem
+from jaxbump import load_scene
+from jaxbump.evolution import ga
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model import kinematics, objective
+from jaxbump.model.chromosome import decode, random_chromosome, repair
+from jaxbump.search import cluster, pool
+from jaxbump.world.problem import make_problem
 
 dp = jax.jit(cluster.cycle_dp)
 dp_all = jax.jit(cluster.cycle_dp_all)
@@ -126,7 +129,7 @@ def test_improve_is_never_worse_than_its_start(configs):
 
 
 def _circle_scene(m, order):
-    from jaxbump.scene import parse_scene
+    from jaxbump.world.scene import parse_scene
 
     angles = 2 * np.pi * np.asarray(order) / m
     tasks = "".join(
@@ -142,7 +145,7 @@ def _circle_scene(m, order):
 
 def test_euclidean_tour_follows_points_on_a_circle():
     """Points on a circle, listed out of order: the shortest tour goes round the circle."""
-    from jaxbump.baseline import euclidean_tour
+    from jaxbump.search.baseline import euclidean_tour
 
     for m, order in ((6, [0, 3, 1, 5, 2, 4]), (12, [0, 7, 2, 9, 4, 11, 6, 1, 8, 3, 10, 5])):
         tour = euclidean_tour(_circle_scene(m, order))  # m = 12 takes the 2-opt path
@@ -152,7 +155,7 @@ def test_euclidean_tour_follows_points_on_a_circle():
 
 
 def test_candidate_dp_puts_every_tip_on_its_point(configs):
-    from jaxbump.baseline import candidate_dp
+    from jaxbump.search.baseline import candidate_dp
 
     scene = load_scene(configs / "scene1.toml")
     plan, check = candidate_dp(scene, [1, 3, 2], num_candidates=8, motion_samples=2)
@@ -226,7 +229,7 @@ def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
     problem = make_problem(scene)
     chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
     key = jax.random.key(8)
-    top = candidates.FINAL_DP_PLANS
+    top = pool.FINAL_DP_PLANS
     plans, costs = cluster.seed_plans_jit(key, problem, chrom, *SOLVE_DP, top)
     one, cost = cluster.seed_plan_jit(key, problem, chrom, *SOLVE_DP[:2])
     costs = np.asarray(costs)

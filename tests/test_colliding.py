@@ -20,8 +20,8 @@ from collision_oracle import collides
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump.cli import EXIT_COLLIDES, EXIT_MISSES, main
-from jaxbump.scene import load_scene, parse_scene
+from jaxbump.tools.cli import EXIT_COLLIDES, EXIT_MISSES, main
+from jaxbump.world.scene import load_scene, parse_scene
 
 
 def two_link(name, polygons, points, robot=""):

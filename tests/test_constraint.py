@@ -16,9 +16,11 @@ from conftest import SMALL, small_config
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import constraint, ga, generate, load_scene, operators, solve
-from jaxbump.problem import make_problem
-from jaxbump.scene import parse_scene
+from jaxbump import load_scene, solve
+from jaxbump.evolution import constraint, ga, operators
+from jaxbump.tools import generate
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import parse_scene
 
 TOL = constraint.FEASIBLE_VIOLATION
 DEB = ga.GAConfig(population=8, num_intermediate=2, constraint="deb")

@@ -1,4 +1,4 @@
-"""jaxbump sweep --cluster (jaxbump/dask_sweep.py): the batches as Dask tasks on loopback, the
+"""jaxbump sweep --cluster (jaxbump/tools/dask_sweep.py): the batches as Dask tasks on loopback, the
 rows a local sweep writes run for run, a killed worker's batch retried, a batch that fails twice
 reported with the other rows kept."""
 
@@ -12,10 +12,11 @@ import time
 import pytest
 from conftest import SWEEP_GA
 
-from jaxbump import dask_sweep, load_result, load_scene, verify
-from jaxbump import sweep as sweep_lib
-from jaxbump.cli import main
-from jaxbump.sweep import SweepError
+from jaxbump import load_result, load_scene, verify
+from jaxbump.tools import dask_sweep
+from jaxbump.tools import sweep as sweep_lib
+from jaxbump.tools.cli import main
+from jaxbump.tools.sweep import SweepError
 
 distributed = pytest.importorskip("dask.distributed")
 

@@ -5,11 +5,11 @@ import pytest
 from conftest import small_scene
 
 from jaxbump import parse_scene, trajectory
-from jaxbump.checker import forward_kinematics
-from jaxbump.cli import main
-from jaxbump.export import to_csv, to_joint_trajectory
-from jaxbump.objective import cycle_time
-from jaxbump.problem import Plan, make_problem
+from jaxbump.model.checker import forward_kinematics
+from jaxbump.model.objective import cycle_time
+from jaxbump.tools.cli import main
+from jaxbump.tools.export import to_csv, to_joint_trajectory
+from jaxbump.world.problem import Plan, make_problem
 
 SCENE = """
 name = "two-link"
@@ -162,7 +162,7 @@ def test_cli_export(configs, tmp_path):
 def test_joints_plot(tmp_path):
     import matplotlib.pyplot as plt
 
-    from jaxbump import plot
+    from jaxbump.tools import plot
 
     scene = parse_scene(SCENE.replace("CONT", ""))
     fig = plot.joints(scene, _plan(scene), dwell=0.2)

@@ -12,10 +12,10 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxbump.checker import SolutionError, Verification, verify
-from jaxbump.cli import main
-from jaxbump.result import FIELDS, ResultError, load_result
-from jaxbump.scene import load_scene
+from jaxbump.model.checker import SolutionError, Verification, verify
+from jaxbump.search.result import FIELDS, ResultError, load_result
+from jaxbump.tools.cli import main
+from jaxbump.world.scene import load_scene
 
 EXAMPLES = 2000 if os.environ.get("HYPOTHESIS_PROFILE") == "long" else 60
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 from conftest import SMALL, small_config
 
-from jaxbump import chromosome as chrom_lib
-from jaxbump import ga, load_scene, memory, solve
-from jaxbump.checker import verify
-from jaxbump.problem import make_problem
+from jaxbump import load_scene, solve
+from jaxbump.evolution import ga, memory
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model.checker import verify
+from jaxbump.world.problem import make_problem
 
 
 @pytest.fixture(scope="module")
@@ -227,8 +228,9 @@ def test_repair_population_equals_vmapped_repair(configs):
     import jax
     import numpy as np
 
-    from jaxbump import chromosome, load_scene
-    from jaxbump.problem import make_problem
+    from jaxbump import load_scene
+    from jaxbump.model import chromosome
+    from jaxbump.world.problem import make_problem
 
     scene = load_scene(configs / "scene3.toml")
     problem = make_problem(scene)
@@ -250,7 +252,7 @@ def test_repair_population_equals_vmapped_repair(configs):
 def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys, tmp_path):
     """Before any generation: the compiled chunk's own memory account against what the OS
     has; the CLI says it in one line (exit 2)."""
-    from jaxbump.cli import main
+    from jaxbump.tools.cli import main
 
     monkeypatch.setattr(memory, "available_memory", lambda: 2**14)  # 16 KiB
     scene = str(configs / "scene1.toml")

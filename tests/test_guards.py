@@ -7,10 +7,12 @@ the compiles short."""
 import numpy as np
 import pytest
 
-from jaxbump import guard, load_scene, objective
-from jaxbump.cli import main
-from jaxbump.guard import ObjectiveError
-from jaxbump.solver import solve
+from jaxbump import load_scene
+from jaxbump.model import objective
+from jaxbump.search import guard
+from jaxbump.search.guard import ObjectiveError
+from jaxbump.search.solver import solve
+from jaxbump.tools.cli import main
 
 PLAIN = '\npreset = "paper"\nruns = 1\n'
 
@@ -59,7 +61,7 @@ def test_the_cli_exits_1_with_one_line_and_writes_nothing(configs, tmp_path, mon
     ],
 )
 def test_bad_options_are_refused_before_anything_compiles(configs, kw, message):
-    from jaxbump.scene import SceneError
+    from jaxbump.world.scene import SceneError
 
     with pytest.raises(SceneError) as info:
         solve(load_scene(configs / "scene1.toml"), **kw)

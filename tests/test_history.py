@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from jaxbump import history
-from jaxbump.ga import Metrics
+from jaxbump.evolution.ga import Metrics
+from jaxbump.search import history
 
 
 def _metrics(active):

@@ -1,6 +1,7 @@
-"""No import cycles in the package: every module's jaxbump imports (at the top or inside a
-function) form a graph without cycles, and a fresh interpreter imports every module in that
-order, leaves first."""
+"""The package's layout says its layers: jaxbump/world, model, evolution, search and tools, in
+that order. Every module's jaxbump imports (at the top or inside a function) point to its own
+layer or an earlier one, form no cycle, and a fresh interpreter imports every module in that
+order, leaves first. docs/architecture.md's module map names every module in its layer."""
 
 import ast
 import re
@@ -12,31 +13,67 @@ import pytest
 from conftest import ROOT
 
 PACKAGE = ROOT / "jaxbump"
+LAYERS = ["world", "model", "evolution", "search", "tools"]
+
+
+def module_names(package=PACKAGE) -> dict[str, str]:
+    """Dotted name below the package ("world.scene", "__init__") -> its file, for every module."""
+    names = {}
+    for path in sorted(package.rglob("*.py")):
+        parts = path.relative_to(package).with_suffix("").parts
+        names[".".join(parts)] = path
+    return names
 
 
 def import_graph(package=PACKAGE) -> dict[str, set[str]]:
-    """Module name -> the package's modules it imports (any `import`, anywhere in the file)."""
-    names = {p.stem for p in package.glob("*.py")}
+    """Module -> the package's modules it imports (any `import`, anywhere in the file), as dotted
+    names below the package. `from jaxbump.world import scene` imports `world.scene`."""
+    names = module_names(package)
     graph = {}
-    for path in sorted(package.glob("*.py")):
+    for name, path in names.items():
         deps = set()
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.ImportFrom) and node.module == "jaxbump":
-                deps |= {a.name for a in node.names if a.name in names}
-            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("jaxbump."):
-                deps.add(node.module.split(".")[1])
+            if isinstance(node, ast.ImportFrom) and node.module is not None:
+                if node.module != "jaxbump" and not node.module.startswith("jaxbump."):
+                    continue
+                base = node.module.removeprefix("jaxbump").removeprefix(".")
+                for alias in node.names:
+                    child = f"{base}.{alias.name}" if base else alias.name
+                    if child in names:
+                        deps.add(child)
+                    elif base in names:
+                        deps.add(base)
             elif isinstance(node, ast.Import):
-                deps |= {a.name.split(".")[1] for a in node.names if a.name.startswith("jaxbump.")}
-        graph[path.stem] = deps - {path.stem}
+                for alias in node.names:
+                    if alias.name.startswith("jaxbump."):
+                        deps.add(alias.name.removeprefix("jaxbump."))
+        graph[name] = {d for d in deps if d in names} - {name}
     return graph
+
+
+def layer(module: str) -> int:
+    """A module's layer rank (world 0 ... tools 4); the package's own __init__ is above all."""
+    head = module.split(".")[0]
+    return LAYERS.index(head) if head in LAYERS else len(LAYERS)
 
 
 def test_the_graph_sees_imports_of_every_form():
     graph = import_graph()
-    assert {"scene", "problem"} <= graph["solver"]  # from jaxbump.x import y
-    assert "ga" in graph["solver"]  # from jaxbump import x
-    assert "solver" in graph["__init__"]
-    assert "sweep" in graph["cli"]  # inside a function
+    assert {"world.scene", "world.problem"} <= graph["search.solver"]  # from jaxbump.x.y import z
+    assert "evolution.ga" in graph["search.solver"]  # from jaxbump.x import y
+    assert "search.solver" in graph["__init__"]
+    assert "tools.sweep" in graph["tools.cli"]  # inside a function
+
+
+def test_every_module_lives_in_a_layer():
+    stray = [m for m in module_names() if layer(m) == len(LAYERS) and m != "__init__"]
+    assert stray == [], f"modules outside the layers {LAYERS}: {stray}"
+
+
+def test_imports_point_to_the_same_layer_or_an_earlier_one():
+    graph = import_graph()
+    upward = sorted((m, d) for m, deps in graph.items() for d in deps if layer(d) > layer(m))
+    assert upward == [], f"imports from a later layer: {upward}"
 
 
 def dependency_order(graph) -> list[str]:
@@ -49,7 +86,7 @@ def dependency_order(graph) -> list[str]:
 
 def test_no_import_cycles_and_each_module_imports_in_order():
     order = dependency_order(import_graph())
-    modules = [m for m in order if m != "__init__"]
+    modules = [m for m in order if m != "__init__" and not m.endswith("__init__")]
     code = "import importlib\n" + "".join(
         f"importlib.import_module('jaxbump.{m}')\n" for m in modules
     )
@@ -60,13 +97,23 @@ def test_no_import_cycles_and_each_module_imports_in_order():
 
 
 def test_a_cycle_through_a_function_level_import_fails(tmp_path):
-    (tmp_path / "a.py").write_text("from jaxbump.b import f\n")
-    (tmp_path / "b.py").write_text("def f():\n    from jaxbump import a\n")
-    (tmp_path / "c.py").write_text("import jaxbump.a\n")
+    (tmp_path / "world").mkdir()
+    (tmp_path / "world" / "a.py").write_text("from jaxbump.world.b import f\n")
+    (tmp_path / "world" / "b.py").write_text("def f():\n    from jaxbump.world import a\n")
+    (tmp_path / "world" / "c.py").write_text("import jaxbump.world.a\n")
     graph = import_graph(tmp_path)
-    assert graph == {"a": {"b"}, "b": {"a"}, "c": {"a"}}
+    assert graph == {"world.a": {"world.b"}, "world.b": {"world.a"}, "world.c": {"world.a"}}
     with pytest.raises(AssertionError, match="import cycle"):
         dependency_order(graph)
+
+
+def test_an_upward_import_is_seen(tmp_path):
+    for name in ("world", "tools"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "world" / "a.py").write_text("from jaxbump.tools import b\n")
+    (tmp_path / "tools" / "b.py").write_text("")
+    graph = import_graph(tmp_path)
+    assert graph["world.a"] == {"tools.b"} and layer("tools.b") > layer("world.a")
 
 
 def test_no_module_is_shadowed_by_an_exported_name():
@@ -74,31 +121,26 @@ def test_no_module_is_shadowed_by_an_exported_name():
     is then always the same thing, whether or not the package was imported first."""
     import jaxbump
 
-    modules = {p.stem for p in PACKAGE.glob("*.py")}
+    modules = {m.split(".")[-1] for m in module_names()} | set(LAYERS)
     assert modules & set(jaxbump.__all__) == set()
 
 
-def architecture_groups() -> dict[str, int]:
-    """Module -> its group's rank in docs/architecture.md's module map (first group 0)."""
-    rank, current = {}, -1
+def architecture_map() -> dict[str, str]:
+    """Module -> its layer, as docs/architecture.md's module map gives them."""
+    where, current = {}, None
     for line in (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8").splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if not line.startswith("|") or len(cells) < 3 or cells[0] in ("group", "---"):
+        if not line.startswith("|") or len(cells) < 3 or cells[0] in ("layer", "---"):
             continue
         if cells[0]:
-            current += 1
+            current = cells[0].strip("`/")
         for name in re.findall(r"`(\w+)`", cells[1]):
-            rank[name] = current
-    return rank
+            where[f"{current}.{name}"] = current
+    return where
 
 
-def test_the_module_map_names_every_module_and_imports_point_up():
-    """docs/architecture.md matches the code: every module in its map once, and no module
-    imports one from a group below its own."""
-    rank = architecture_groups()
-    graph = import_graph()
-    modules = set(graph) - {"__init__"}
-    assert modules <= set(rank), f"not in docs/architecture.md: {sorted(modules - set(rank))}"
-    assert set(rank) <= modules, f"not modules: {sorted(set(rank) - modules)}"
-    upward = [(m, d) for m in modules for d in graph[m] if rank[d] > rank[m]]
-    assert upward == [], f"imports from a later group of the map: {upward}"
+def test_the_module_map_names_every_module_in_its_layer():
+    documented = set(architecture_map())
+    modules = {m for m in module_names() if "." in m and not m.endswith("__init__")}
+    assert modules <= documented, f"not in docs/architecture.md: {sorted(modules - documented)}"
+    assert documented <= modules, f"not modules: {sorted(documented - modules)}"

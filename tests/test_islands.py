@@ -15,9 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbump import ga, islands, load_result, load_scene, verify
-from jaxbump.problem import make_problem
-from jaxbump.solver import solve
+from jaxbump import load_result, load_scene, verify
+from jaxbump.evolution import ga, islands
+from jaxbump.search.solver import solve
+from jaxbump.world.problem import make_problem
 
 jit_step = jax.jit(ga.step, static_argnames="config")
 
@@ -127,10 +128,11 @@ def count(event, seconds, fun_name="", **_):
 
 
 jax.monitoring.register_event_duration_secs_listener(count)
-from jaxbump import ga, load_scene
-from jaxbump.cli import main
-from jaxbump.problem import make_problem
-from jaxbump.settings import config_of, of_scene
+from jaxbump import load_scene
+from jaxbump.evolution import ga
+from jaxbump.tools.cli import main
+from jaxbump.world.problem import make_problem
+from jaxbump.evolution.settings import config_of, of_scene
 
 scene_path, out = sys.argv[1], sys.argv[2]
 small = ["--population", "16", "--generations", "4", "--runs", "1", "--quiet"]

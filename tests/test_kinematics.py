@@ -2,7 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump import kinematics
+from jaxbump.model import kinematics
 
 L = jnp.array([2.0, 1.0, 0.5])
 BASE = jnp.array([1.0, -1.0])

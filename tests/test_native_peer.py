@@ -1,4 +1,4 @@
-"""The numba peer (jaxbump/native_peer.py) equals the JAX search energy, as the NumPy peer
+"""The numba peer (jaxbump/tools/native_peer.py) equals the JAX search energy, as the NumPy peer
 does: it is what `jaxbump bench` measures the compiled batch against, so it must compute the
 same thing."""
 
@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from test_numpy_peer import numpy_peer, peer_scene
 
-from jaxbump import evaluation, ga
-from jaxbump.chromosome import Chromosome
-from jaxbump.problem import make_problem
-from jaxbump.scene import load_scene
+from jaxbump.evolution import evaluation, ga
+from jaxbump.model.chromosome import Chromosome
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import load_scene
 
 pytest.importorskip("numba")
-from jaxbump import native_peer  # noqa: E402  (after the importorskip)
+from jaxbump.tools import native_peer  # noqa: E402  (after the importorskip
 
 
 @pytest.mark.parametrize("name", ["scene1", "scene3", "continuous"])

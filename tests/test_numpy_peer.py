@@ -1,4 +1,4 @@
-"""The JAX search objective against the NumPy peer (jaxbump/numpy_peer.py), and the peer's
+"""The JAX search objective against the NumPy peer (jaxbump/tools/numpy_peer.py), and the peer's
 surface against scipy: the peer is the benchmark's baseline and an independent oracle."""
 
 import jax
@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 from scipy.interpolate import NdBSpline
 
-from jaxbump import chromosome as chrom_lib
-from jaxbump import evaluation, ga, numpy_peer
-from jaxbump.chromosome import Chromosome
-from jaxbump.problem import make_problem
-from jaxbump.scene import load_scene, parse_scene
-from jaxbump.surface import knot_vector, z_values
+from jaxbump.evolution import evaluation, ga
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model.chromosome import Chromosome
+from jaxbump.tools import numpy_peer
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import load_scene, parse_scene
+from jaxbump.world.surface import knot_vector, z_values
 
 CONTINUOUS = """
 name = "continuous"

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import NdBSpline
 
-from jaxbump import objective
-from jaxbump.problem import Plan, make_problem
-from jaxbump.scene import load_scene, parse_scene
-from jaxbump.surface import knot_vector, z_values
+from jaxbump.model import objective
+from jaxbump.world.problem import Plan, make_problem
+from jaxbump.world.scene import load_scene, parse_scene
+from jaxbump.world.surface import knot_vector, z_values
 
 FREE = """
 name = "free"

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import operators
+from jaxbump.evolution import operators
 
 ox = jax.jit(operators.order_crossover)
 inv = jax.jit(operators.inversion)

@@ -1,4 +1,4 @@
-"""The exact two-link oracle (jaxbump/oracle.py), and the solver measured against it."""
+"""The exact two-link oracle (jaxbump/tools/oracle.py), and the solver measured against it."""
 
 import itertools
 
@@ -7,8 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import generate, objective, oracle, solve
-from jaxbump.problem import make_problem, plan_from_arrays
+from jaxbump import solve
+from jaxbump.model import objective
+from jaxbump.tools import generate, oracle
+from jaxbump.world.problem import make_problem, plan_from_arrays
 
 
 @pytest.mark.parametrize("continuous", [False, True])

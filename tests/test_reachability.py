@@ -1,4 +1,4 @@
-"""Task points without a collision-free configuration (jaxbump/reachability.py): a point boxed
+"""Task points without a collision-free configuration (jaxbump/tools/reachability.py): a point boxed
 in by a closed frame (every configuration that reaches it crosses the frame, by geometry
 alone), points out of reach within the joint limits, and free points. The solves that name them
 (exit 3 and 4) are in test_colliding.py, beside the thin wall whose compiled programs they share."""
@@ -6,8 +6,8 @@ alone), points out of reach within the joint limits, and free points. The solves
 import numpy as np
 from test_colliding import FRAME_BARS, two_link
 
-from jaxbump.reachability import blocked_summary, probe
-from jaxbump.scene import parse_scene
+from jaxbump.tools.reachability import blocked_summary, probe
+from jaxbump.world.scene import parse_scene
 
 # Task 2 sits inside a closed square frame of four bars 0.2 thick (they overlap at the
 # corners): the tip inside, the base outside, so every arm reaching it crosses a bar.

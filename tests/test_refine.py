@@ -1,4 +1,4 @@
-"""Gradient refinement (jaxbump.refine, module jaxbump.gradient) and the variants."""
+"""Gradient refinement (jaxbump.refine, module jaxbump.evolution.gradient) and the variants."""
 
 import dataclasses
 import json
@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 from conftest import SMALL, small_config, small_scene
 
-from jaxbump import candidates, ga, gradient, solver
-from jaxbump import chromosome as chrom_lib
-from jaxbump.cli import main
-from jaxbump.problem import make_problem
-from jaxbump.result import load_result
-from jaxbump.scene import load_scene
-from jaxbump.settings import resolve
+from jaxbump.evolution import ga, gradient
+from jaxbump.evolution.settings import resolve
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.search import pool, solver
+from jaxbump.search.result import load_result
+from jaxbump.tools.cli import main
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ def test_surrogate_gradient_matches_finite_differences(scene3):
 
 def test_smooth_cycle_time_bounds_the_true_one(scene3):
     """tau LSE >= max, within tau log n, so the surrogate tc is within M (1 + r) tau log n."""
-    from jaxbump import objective
+    from jaxbump.model import objective
 
     problem = make_problem(scene3)
     chrom = chrom_lib.take(repaired(problem, scene3, 2), 0)
@@ -98,12 +99,10 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
 @pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
 def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     problem = make_problem(scene3)
-    k = candidates.POLISH_BATCH
+    k = pool.POLISH_BATCH
     if optimizer == "adam":  # the solve's polish at conftest.SMALL: the pinned test's program
         resolved = resolve(scene3, **SMALL)
-        config = candidates.polish_config(
-            resolved.config, candidates.polish_steps(resolved.settings)
-        )
+        config = pool.polish_config(resolved.config, pool.polish_steps(resolved.settings))
     else:
         config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
     chroms = repaired(problem, scene3, k, seed=1)

@@ -182,7 +182,7 @@ def test_degenerate_obstacles_are_refused_with_one_line(polygon, width, message)
 def test_collinear_vertices_and_obstacles_outside_are_accepted():
     """A collinear middle vertex changes nothing; an obstacle wholly outside the workspace
     raises no grid point (the walls are high there already)."""
-    from jaxbump.surface import z_values
+    from jaxbump.world.surface import z_values
 
     plain = "[[obstacle]]\npolygon = [[1.0, 3.0], [2.0, 3.0], [1.5, 4.0]]\n"
     extra = "[[obstacle]]\npolygon = [[1.0, 3.0], [1.5, 3.0], [2.0, 3.0], [1.5, 4.0]]\n"
@@ -197,8 +197,8 @@ def test_generated_cluttered_scene_with_capsule_links():
     # generate.cluttered_scene(link_width=w): the scene carries the width, and every task point
     # has a configuration whose capsules clear every obstacle (checked here by the exact
     # checker on IK samples, independently of the generator's own search).
-    from jaxbump import generate
-    from jaxbump.checker import configuration_clearance
+    from jaxbump.model.checker import configuration_clearance
+    from jaxbump.tools import generate
 
     text = generate.cluttered_scene(7, num_joints=3, num_tasks=4, link_width=0.4)
     scene = parse_scene(text, source="generated")

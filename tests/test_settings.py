@@ -2,8 +2,8 @@
 
 import pytest
 
-from jaxbump import settings
-from jaxbump.scene import GA_FIELDS, SceneError, load_scene
+from jaxbump.evolution import settings
+from jaxbump.world.scene import GA_FIELDS, SceneError, load_scene
 
 
 @pytest.fixture(scope="module")

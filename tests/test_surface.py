@@ -5,10 +5,10 @@ import pytest
 from scipy.interpolate import NdBSpline
 
 from jaxbump import surface_height
-from jaxbump.objective import bump_height
-from jaxbump.problem import make_problem
-from jaxbump.scene import load_scene
-from jaxbump.surface import basis_table, knot_vector, z_values
+from jaxbump.model.objective import bump_height
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import load_scene
+from jaxbump.world.surface import basis_table, knot_vector, z_values
 
 DEGREES = [(1, 1), (2, 2), (3, 3), (1, 2), (3, 1), (2, 3)]
 
@@ -76,7 +76,7 @@ def test_surface_properties(configs, name):
     h = np.asarray(bump_height(problem, jnp.asarray(pts)))
     assert h.min() >= -1e-6 and h.max() <= scene.obstacle_height + 1e-6
     # far (> 3 grid cells) from every obstacle the surface is exactly flat
-    from jaxbump.geometry import point_in_polygon, polygon_boundary_distance
+    from jaxbump.world.geometry import point_in_polygon, polygon_boundary_distance
 
     world = scene.origin + scene.size * pts.astype(float)
     cell = scene.size / (scene.grid - 1)
@@ -147,7 +147,7 @@ point = [-3.0, -3.0]
 [surface]
 rasterization = "{rasterization}"
 """
-    from jaxbump.scene import parse_scene
+    from jaxbump.world.scene import parse_scene
 
     return parse_scene(text, source="thin"), mid, np.array([c, s])
 

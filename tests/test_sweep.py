@@ -1,4 +1,4 @@
-"""jaxbump sweep (jaxbump/sweep.py): seeds x rates as one compiled program, each run drawing
+"""jaxbump sweep (jaxbump/tools/sweep.py): seeds x rates as one compiled program, each run drawing
 what `solve` draws for its seed, every row backed by a result file the exact checker accepts."""
 
 import csv
@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from conftest import SWEEP_GA
 
-from jaxbump import ga, load_result, load_scene, verify
-from jaxbump import sweep as sweep_lib
-from jaxbump.cli import main
-from jaxbump.problem import make_problem
-from jaxbump.runs import start_tours
-from jaxbump.settings import config_of
+from jaxbump import load_result, load_scene, verify
+from jaxbump.evolution import ga
+from jaxbump.evolution.settings import config_of
+from jaxbump.search.runs import start_tours
+from jaxbump.tools import sweep as sweep_lib
+from jaxbump.tools.cli import main
+from jaxbump.world.problem import make_problem
 
 
 def spec_text(configs, body):

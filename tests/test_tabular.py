@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxbump import tabular
+from jaxbump.world import tabular
 
 
 @given(st.lists(st.floats(allow_nan=False), min_size=1, max_size=5))

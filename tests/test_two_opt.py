@@ -1,4 +1,4 @@
-"""2-opt on keyed chromosomes (jaxbump/two_opt.py): the predicted gain is the exact change of
+"""2-opt on keyed chromosomes (evolution/two_opt.py): the predicted gain is the exact change of
 the cycle time, the legs inside the segment keep their configurations, improve() ends at a
 2-opt local optimum; and the elbow-flip mutation."""
 
@@ -11,9 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxbump import chromosome as chrom_lib
-from jaxbump import generate, load_scene, objective, two_opt, variation
-from jaxbump.problem import make_problem
+from jaxbump import load_scene
+from jaxbump.evolution import two_opt, variation
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model import objective
+from jaxbump.tools import generate
+from jaxbump.world.problem import make_problem
 
 
 @pytest.fixture(scope="module")

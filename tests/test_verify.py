@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from jaxbump import geometry, load_scene, parse_scene, verify
-from jaxbump.checker import SolutionError, configuration_clearance, forward_kinematics
-from jaxbump.problem import Plan
+from jaxbump import load_scene, parse_scene, verify
+from jaxbump.model.checker import SolutionError, configuration_clearance, forward_kinematics
+from jaxbump.world import geometry
+from jaxbump.world.problem import Plan
 
 # Hand-made collision-free configurations reaching each task point of the shipped scenes
 # (found once by sampling the IK manifold and checked here, exactly, against the polygons).

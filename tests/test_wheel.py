@@ -39,7 +39,7 @@ def test_the_wheel_installs_and_runs_without_the_source_tree(tmp_path):
     )
     (wheel,) = (tmp_path / "dist").glob("jaxbump-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
-    assert "jaxbump/numpy_peer.py" in names and "jaxbump/native_peer.py" in names
+    assert "jaxbump/tools/numpy_peer.py" in names and "jaxbump/tools/native_peer.py" in names
     assert not [n for n in names if n.startswith(("tests/", "benchmarks/", "configs/"))]
 
     env_dir = tmp_path / "venv"

@@ -1,0 +1,231 @@
+"""The exact checker (`jaxbump.verify`): a whole motion against the polygons, in float64.
+
+The bump surface is the optimizer's view of the obstacles; this module is the truth that every
+result reports. It never looks at the surface. Every move between successive configurations is
+the straight line in joint space (the shorter way round for continuous joints) and is sampled so
+densely that no point of the arm moves more than `resolution` (0.2% of the workspace size by
+default) between two samples; at each sample every link is tested, as a segment (or a capsule of
+the scene's link_width), against every obstacle polygon and the workspace walls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from jaxbump.world import geometry
+from jaxbump.world.scene import Scene
+
+_CHUNK = 4096  # sample configurations per batch of segment tests
+_DEPTH_POINTS = 65  # points per link used to measure penetration depth (collision is exact)
+LIMIT_TOLERANCE = 1e-6  # rad: float32 storage of a clipped angle may pass a limit by an ulp
+# A plan puts its tip on a task point when it misses it by at most this fraction of the
+# workspace size (the quality benchmarks' "ok"; IK repair lands within about 1e-6 of it).
+POSITION_TOLERANCE = 1e-3
+
+
+class SolutionError(ValueError):
+    """A solution (or result file) that cannot be checked: wrong shapes, not a permutation."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Verification:
+    """What the exact check found.
+
+    collision_free:          no link touches an obstacle or leaves the workspace at any sample
+                             of the motion (min_clearance > 0).
+    min_clearance:           world units; the smallest distance between a link (capsule surface
+                             when link_width > 0) and an obstacle or wall over the motion,
+                             negative when a link penetrates (minus the penetration depth).
+    max_position_error:      world units, the largest tip miss over the task points.
+    position_errors:         (M,) world units, the miss at each tour position.
+    joint_limit_violations:  [(configuration index, joint, angle)] outside [lo, hi] (limited
+                             joints only); configuration index k of the sequence of M (1 + r).
+    worst_move:              index of the move (from configuration k to k + 1) with the
+                             smallest clearance, and worst_fraction the fraction along it.
+    num_samples:             configurations tested.
+    """
+
+    collision_free: bool
+    min_clearance: float
+    max_position_error: float
+    position_errors: tuple[float, ...]
+    joint_limit_violations: tuple[tuple[int, int, float], ...]
+    worst_move: int
+    worst_fraction: float
+    num_samples: int
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def solution_arrays(scene: Scene, solution):
+    """(tour 0-based (M,), task_configs (M, n), intermediate_configs (M, r, n)) as float64.
+
+    `solution` is a Plan (0-based tour), a Result, or a mapping with the result file's keys
+    (1-based tour). Raises SolutionError if it does not fit the scene.
+    """
+    if isinstance(solution, Mapping):
+        try:
+            tour = np.asarray(solution["tour"]) - 1
+            task = solution["task_configs"]
+            inter = solution["intermediate_configs"]
+        except KeyError as err:
+            raise SolutionError(f"missing key {err.args[0]!r}") from None
+    elif hasattr(solution, "intermediate_configs") and hasattr(solution, "tour"):
+        tour = np.asarray(solution.tour)
+        if getattr(solution, "one_based", False):
+            tour = tour - 1
+        task, inter = solution.task_configs, solution.intermediate_configs
+    else:
+        raise SolutionError(f"cannot read a solution from {type(solution).__name__}")
+    m, n, r = scene.num_tasks, scene.num_joints, scene.intermediate
+    try:
+        tour_f = np.asarray(tour, float)
+        task = np.asarray(task, float)
+        inter = np.asarray(inter, float)
+    except (TypeError, ValueError):
+        raise SolutionError("tour and configurations must be numeric arrays") from None
+    if tour_f.shape != (m,) or not np.all(tour_f == np.round(tour_f)):
+        raise SolutionError(f"tour must be {m} integer task ids, got shape {tour_f.shape}")
+    tour = tour_f.astype(int)
+    if sorted(tour.tolist()) != list(range(m)):
+        raise SolutionError(f"tour must visit every task id 1..{m} exactly once")
+    if task.shape != (m, n):
+        raise SolutionError(f"task_configs must be {m} x {n}, got shape {task.shape}")
+    if inter.size == 0 and r == 0:
+        inter = np.zeros((m, 0, n))
+    if inter.shape != (m, r, n):
+        raise SolutionError(f"intermediate_configs must be {m} x {r} x {n}, got {inter.shape}")
+    if not (np.all(np.isfinite(task)) and np.all(np.isfinite(inter))):
+        raise SolutionError("configurations must be finite numbers")
+    return tour, task, inter
+
+
+def forward_kinematics(scene: Scene, theta) -> np.ndarray:
+    """Joint positions (..., n + 1, 2), world units, float64 (eqs. 1-2)."""
+    phi = np.cumsum(theta, axis=-1)
+    steps = scene.link_lengths[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    joints = scene.base + np.cumsum(steps, axis=-2)
+    base = np.broadcast_to(scene.base, steps.shape[:-2] + (1, 2))
+    return np.concatenate([base, joints], axis=-2)
+
+
+def sequence(task, inter) -> np.ndarray:
+    """Configurations in tour order, (M (1 + r), n)."""
+    blocks = np.concatenate([task[:, None, :], inter], axis=1)
+    return blocks.reshape(-1, task.shape[-1])
+
+
+def move_deltas(scene: Scene, configs) -> np.ndarray:
+    """(K, n) joint displacement of each move; the shorter way for continuous joints."""
+    delta = np.roll(configs, -1, axis=0) - configs
+    if scene.continuous:
+        delta = np.mod(delta + math.pi, 2 * math.pi) - math.pi
+    return delta
+
+
+def sample_motion(scene: Scene, configs, resolution: float):
+    """Dense samples of the closed motion: (T, n) configurations, (T,) move index, (T,) fraction.
+
+    A joint-space step dtheta moves any arm point by at most sum_j |dtheta_j| R_j, R_j the total
+    length of the links from joint j outward; steps are sized so that this is <= resolution.
+    """
+    delta = move_deltas(scene, configs)
+    reach = np.cumsum(scene.link_lengths[::-1])[::-1]  # R_j
+    sweep = np.abs(delta) @ reach
+    steps = np.maximum(1, np.ceil(sweep / resolution)).astype(int)
+    move = np.repeat(np.arange(len(configs)), steps)
+    first = np.concatenate([[0], np.cumsum(steps)[:-1]])
+    frac = (np.arange(len(move)) - first[move]) / steps[move]
+    return configs[move] + frac[:, None] * delta[move], move, frac
+
+
+def _link_clearance(scene: Scene, joints) -> np.ndarray:
+    """Signed clearance of every link at every sample, (T, n), world units (capsule surface)."""
+    a, b = joints[:, :-1], joints[:, 1:]
+    half = 0.5 * scene.link_width
+    lo, hi = scene.origin, scene.origin + scene.size
+    # Walls: the square is convex, so a segment's nearest approach to its boundary (from inside)
+    # is at an endpoint; outside, the endpoint's depth is how far the link leaves the cell.
+    wall = np.minimum(np.minimum(a - lo, hi - a).min(-1), np.minimum(b - lo, hi - b).min(-1))
+    clearance = wall - half
+    for poly in scene.obstacles:
+        start, end = geometry.polygon_edges(poly)
+        dist = geometry.segment_segment_distance(a[..., None, :], b[..., None, :], start, end).min(
+            -1
+        )
+        inside = geometry.point_in_polygon(a, poly)  # an endpoint inside, no edge crossed
+        dist = np.where(inside, 0.0, dist)
+        hit = dist == 0.0
+        if np.any(hit):
+            t = np.linspace(0.0, 1.0, _DEPTH_POINTS)[:, None]
+            pa, pb = a[hit][:, None, :], b[hit][:, None, :]
+            pts = pa + t * (pb - pa)  # (H, P, 2)
+            depth = np.where(
+                geometry.point_in_polygon(pts, poly),
+                geometry.polygon_boundary_distance(pts, poly),
+                0.0,
+            ).max(-1)
+            dist = dist.copy()
+            dist[hit] = -depth
+        clearance = np.minimum(clearance, dist - half)
+    return clearance
+
+
+def configuration_clearance(scene: Scene, configs) -> np.ndarray:
+    """Signed clearance (world units) of static configurations (..., n): min over links."""
+    configs = np.asarray(configs, float)
+    flat = configs.reshape(-1, configs.shape[-1])
+    clearance = _link_clearance(scene, forward_kinematics(scene, flat)).min(-1)
+    return clearance.reshape(configs.shape[:-1])
+
+
+def verify(scene: Scene, solution, *, resolution: float | None = None) -> Verification:
+    """Check a solution's whole closed motion against the scene's polygons and walls.
+
+    Args:
+      scene: the scene.
+      solution: a Plan (0-based tour), a Result, or a mapping in the result file's layout.
+      resolution: the most any arm point may move between samples, world units; default
+        0.2% of the workspace size.
+    """
+    tour, task, inter = solution_arrays(scene, solution)
+    resolution = 0.002 * scene.size if resolution is None else float(resolution)
+    configs = sequence(task, inter)
+    samples, move, frac = sample_motion(scene, configs, resolution)
+    worst, worst_at = math.inf, 0
+    for start in range(0, len(samples), _CHUNK):
+        chunk = samples[start : start + _CHUNK]
+        clearance = _link_clearance(scene, forward_kinematics(scene, chunk)).min(-1)
+        i = int(np.argmin(clearance))
+        if clearance[i] < worst:
+            worst, worst_at = float(clearance[i]), start + i
+    tips = forward_kinematics(scene, task)[:, -1, :]
+    errors = np.linalg.norm(tips - scene.tasks[tour], axis=-1)
+    violations = []
+    if not scene.continuous:
+        lo, hi = scene.joint_limits[:, 0], scene.joint_limits[:, 1]
+        bad = (configs < lo - LIMIT_TOLERANCE) | (configs > hi + LIMIT_TOLERANCE)
+        violations = [(int(k), int(j), float(configs[k, j])) for k, j in np.argwhere(bad)]
+    return Verification(
+        collision_free=bool(worst > 0.0),
+        min_clearance=worst,
+        max_position_error=float(errors.max()),
+        position_errors=tuple(float(e) for e in errors),
+        joint_limit_violations=tuple(violations),
+        worst_move=int(move[worst_at]),
+        worst_fraction=float(frac[worst_at]),
+        num_samples=len(samples),
+    )
+
+
+def missed_tasks(scene: Scene, solution, check: Verification) -> list[tuple[int, float]]:
+    """(task id, 1-based, and its position error in world units) of every task point the
+    solution misses by more than POSITION_TOLERANCE of the workspace size, in tour order."""
+    tour, _, _ = solution_arrays(scene, solution)
+    limit = POSITION_TOLERANCE * scene.size
+    return [(int(t) + 1, e) for t, e in zip(tour, check.position_errors, strict=True) if e > limit]

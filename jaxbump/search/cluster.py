@@ -1,0 +1,541 @@
+"""Cluster optimization: one configuration per task point for a fixed tour, chosen out of
+candidates by a min-plus dynamic program over the tour's legs.
+
+For a redundant arm every task point has a continuous IK manifold with several branches, cut
+into basins by the joint limits. Choosing one configuration per task out of C candidates, for a
+fixed tour, is a shortest cycle through a layered graph (M layers of C nodes, an edge per pair
+of consecutive layers): a min-plus DP over the M legs, O(C^3 M) with every start tried, exact.
+Generalized-TSP solvers call it cluster optimization (Karapetyan & Gutin 2011); RoboTSP's
+layered Dijkstra is the same idea.
+
+`improve` is the operator: `candidates` around a chromosome's own configurations (the own one,
+perturbations of it on both elbow branches, fresh IK samples over the whole joint range), every
+leg between two candidates costed exactly as the search costs it (`leg_cost`: eq. 6 over its
+r + 1 moves, Flat of its intermediates and motion samples), with its intermediate offsets or
+without, and `cycle_dp` picks the cheapest combination. Slot 0 is the chromosome itself, so a
+round is never worse than its start (by the DP's cost: time plus VIOLATION_PRICE seconds per
+unit of violation). Measured in session 5 (README "Not done yet"): as a polish of GA results on
+Scene II it moved a plan by under 1%; it is a tested building block, not in the default GA.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model import kinematics, objective
+from jaxbump.model.chromosome import REACH_TOLERANCE, Chromosome
+from jaxbump.world.problem import Problem
+
+# Seconds the DP charges per unit of violation (Flat, unit heights): a link point on the outer
+# fringe of a bump (S_z ~ 1e-2 at one of 64 points: Flat ~ 1.6e-4) costs 16 s, more than any
+# time a move saves on the scenes we know.
+VIOLATION_PRICE = 1e5
+
+
+# Violation given to a candidate whose tip misses its point: never chosen over a real one.
+BAD = 1e3
+
+
+def leg_cost(problem: Problem, a, b, offsets, motion_samples: int):
+    """(time s, violation) of the leg a -> b (n,) through r intermediates placed as the keyed
+    encoding places them (the straight joint-space line plus `offsets` (r, n), kept in the
+    limits), exactly as the search charges it: eq. 6 over its r + 1 moves, and Flat of the r
+    intermediates plus `motion_samples` configurations inside each move (its two ends are
+    charged as nodes)."""
+    r = offsets.shape[0]
+    delta = objective.joint_delta(a, b, problem.continuous)
+    frac = (jnp.arange(1, r + 1, dtype=a.dtype) / (r + 1))[:, None]
+    inter = chrom_lib.in_limits(problem, a + frac * delta + offsets)
+    seq = jnp.concatenate([a[None], inter, b[None]])  # (r + 2, n)
+    moves = objective.joint_delta(seq[:-1], seq[1:], problem.continuous)  # (r + 1, n)
+    time = jnp.sum(jnp.max(jnp.abs(moves) / problem.joint_velocity, axis=-1))
+    violation = jnp.sum(objective.config_flatness(problem, inter))
+    if motion_samples:
+        f = (jnp.arange(1, motion_samples + 1, dtype=a.dtype) / (motion_samples + 1))[:, None, None]
+        inner = seq[None, :-1] + f * moves[None]  # (s, r + 1, n)
+        violation = violation + jnp.sum(objective.config_flatness(problem, inner))
+    return time, violation
+
+
+def ik_samples(key, problem: Problem, targets, num: int):
+    """`num` configurations per target (T, 2) with the tip on it: proximal joints uniform in
+    their limits, the last two solved analytically on the branch a uniform last joint gives.
+    Returns (configs (T, num, n), miss (T, num) unit-square lengths)."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    theta = jax.random.uniform(key, targets.shape[:1] + (num, problem.num_joints), lo.dtype, lo, hi)
+    return solve_onto(problem, theta, targets[:, None, :])
+
+
+def solve_onto(problem: Problem, theta, targets):
+    """Configurations theta (..., n) moved onto targets (..., 2) by `kinematics.reach_task`
+    (the last two joints solved analytically on the branch each has, FABRIK first where the
+    proximal joints put the point out of their reach). Returns (configs (..., n), miss (...,)
+    unit-square lengths)."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    flat_theta = theta.reshape(-1, theta.shape[-1])
+    flat_targets = jnp.broadcast_to(targets, theta.shape[:-1] + (2,)).reshape(-1, 2)
+    solve = jax.vmap(kinematics.reach_task, in_axes=(0, 0) + (None,) * 4)
+    out = solve(flat_theta, flat_targets, problem.link_lengths, problem.base, lo, hi)
+    miss = jnp.linalg.norm(
+        kinematics.tip(out, problem.link_lengths, problem.base) - flat_targets, axis=-1
+    )
+    return out.reshape(theta.shape), miss.reshape(theta.shape[:-1])
+
+
+class Neighbourhood(NamedTuple):
+    """How `candidates` draws the alternatives of every task configuration (static).
+
+    local:  perturbations of the configuration itself: N(0, sigma^2) on every joint, the last
+            two re-solved onto the task point, half of them on the other elbow branch.
+    fresh:  configurations drawn anew over the whole joint range (`ik_samples`): other
+            basins and branches.
+    """
+
+    local: int = 6
+    fresh: int = 3
+
+    @property
+    def size(self) -> int:
+        return 1 + self.local + self.fresh
+
+
+def candidates(key, problem: Problem, task, targets, sigma, hood: Neighbourhood):
+    """(M, C, n) candidate configurations per tour position and (M, C) their node violation
+    (Flat, +BAD where the tip misses): slot 0 is `task` (M, n) itself, then hood.local
+    perturbations, then hood.fresh fresh IK samples (C = hood.size)."""
+    key_local, key_flip, key_fresh = jax.random.split(key, 3)
+    m, n = task.shape
+    noise = sigma * jax.random.normal(key_local, (m, hood.local, n), task.dtype)
+    moved = task[:, None, :] + noise
+    flip = jax.random.bernoulli(key_flip, 0.5, (m, hood.local))
+    moved = moved.at[..., -1].set(jnp.where(flip, -moved[..., -1], moved[..., -1]))
+    moved = chrom_lib.in_limits(problem, moved)
+    local, local_miss = solve_onto(problem, moved, targets[:, None, :])
+    fresh, fresh_miss = ik_samples(key_fresh, problem, targets, hood.fresh)
+    others = jnp.concatenate([local, fresh], axis=1)
+    return _with_own(problem, task, targets, others, jnp.concatenate([local_miss, fresh_miss], 1))
+
+
+def _with_own(problem: Problem, own, targets, others, others_miss):
+    """(configs (M, 1 + C, n), node violation (M, 1 + C)): `own` (M, n) in slot 0, then the
+    `others` (M, C, n), each node charged its Flat, or BAD + miss where its tip misses by more
+    than the own configuration does (D is in E too) and more than 10 REACH_TOLERANCE."""
+    own_miss = jnp.linalg.norm(
+        kinematics.tip(own, problem.link_lengths, problem.base) - targets, axis=-1
+    )
+    configs = jnp.concatenate([own[:, None], others], axis=1)
+    miss = jnp.concatenate([own_miss[:, None], others_miss], axis=1)
+    allowed = jnp.maximum(own_miss, 10 * REACH_TOLERANCE)[:, None]
+    flat = objective.config_flatness(problem, configs)
+    return configs, jnp.where(miss <= allowed, flat, BAD + miss)
+
+
+def cycle_dp_all(node, edge):
+    """The cheapest closed path through each start: a min-plus DP.
+
+    node: (M, C) cost of candidate c at tour position i; edge: (M, C, C) cost of going from
+    candidate a at position i to candidate b at position i + 1 (mod M). For every start
+    candidate s at position 0 (vmapped), the cheapest cycle that uses s there. Returns
+    (choices (C, M) int32, totals (C,)): row s is that cycle's candidate per position.
+    """
+    m, c = node.shape
+
+    def from_start(s):
+        f0 = jnp.where(jnp.arange(c) == s, node[0], jnp.inf)
+
+        def forward(f, i):
+            through = f[:, None] + edge[i]  # (C, C): from a to b
+            arg = jnp.argmin(through, axis=0)
+            return jnp.min(through, axis=0) + node[i + 1], arg
+
+        f, args = jax.lax.scan(forward, f0, jnp.arange(m - 1))  # args (M - 1, C)
+        close = f + edge[m - 1][:, s]
+        last = jnp.argmin(close)
+
+        def back(b, arg):
+            return arg[b], b
+
+        _, rest = jax.lax.scan(back, last, args, reverse=True)
+        # rest[i] is the choice at position i + 1; position 0 is s
+        return jnp.concatenate([jnp.atleast_1d(s), rest]).astype(jnp.int32), close[last]
+
+    return jax.vmap(from_start)(jnp.arange(c))
+
+
+def cycle_dp(node, edge):
+    """The cheapest closed path choosing one candidate per layer (`cycle_dp_all`'s cheapest
+    start). Returns (choice (M,) int32, total cost ())."""
+    choices, totals = cycle_dp_all(node, edge)
+    best = jnp.argmin(totals)
+    return choices[best], totals[best]
+
+
+def optimize(
+    problem: Problem, offsets, configs, node_violation, motion_samples: int, price=VIOLATION_PRICE
+):
+    """One configuration per tour position out of `configs` (M, C, n), by `cycle_dp`.
+
+    offsets (M, r, n): the keyed offsets of the leg leaving each tour position. Every leg
+    between candidates a at position i and b at i + 1 is costed as the search costs it
+    (`leg_cost`) twice, with its offsets and with none (the direct move), and the cheaper
+    counts; so the DP's cost of slot 0 with the offsets is the search's (time plus
+    VIOLATION_PRICE per unit of violation), and the DP never returns a worse combination than
+    slot 0. `price`: seconds per unit of violation. Returns (choice (M,) int32, direct (M,)
+    bool: the leg leaving position i drops its offsets, cost ()).
+    """
+    price = jnp.asarray(price, configs.dtype)
+    nxt = jnp.roll(configs, -1, axis=0)  # candidates of position i + 1
+
+    def legs(a_set, b_set, off):
+        def both(a, b):
+            t, v = leg_cost(problem, a, b, off, motion_samples)
+            t0, v0 = leg_cost(problem, a, b, jnp.zeros_like(off), motion_samples)
+            kept, direct = t + price * v, t0 + price * v0
+            return jnp.minimum(kept, direct), direct < kept
+
+        return jax.vmap(jax.vmap(both, in_axes=(None, 0)), in_axes=(0, None))(a_set, b_set)
+
+    edge, direct = jax.lax.map(lambda x: legs(*x), (configs, nxt, offsets))  # (M, C, C) each
+    choice, cost = cycle_dp(price * node_violation, edge)
+    chosen_direct = direct[jnp.arange(choice.shape[0]), choice, jnp.roll(choice, -1)]
+    return choice, chosen_direct, cost
+
+
+def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int, hood, rounds):
+    """`rounds` rounds of cluster optimization of one keyed chromosome for its own tour: each
+    draws `candidates` around the current configurations and keeps the DP's choice (and which
+    legs go direct). The tour is kept. Returns the Chromosome."""
+    targets = problem.tasks[chrom.tour]
+
+    def round_(i, carry):
+        task, offsets = carry
+        k = jax.random.fold_in(key, i)
+        configs, node_v = candidates(k, problem, task, targets, sigma / (1.0 + i), hood)
+        choice, direct, _ = optimize(problem, offsets, configs, node_v, motion_samples)
+        task = jnp.take_along_axis(configs, choice[:, None, None], axis=1)[:, 0]
+        return task, jnp.where(direct[:, None, None], 0.0, offsets)
+
+    task, offsets = jax.lax.fori_loop(
+        0, rounds, round_, (chrom.task[chrom.tour], chrom.inter[chrom.tour])
+    )
+    return chrom._replace(
+        task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(offsets)
+    )
+
+
+# ---- the seed between runs: coherent candidates and legs with detours ----
+
+# Offsets of the sampled detours (radians, N(0, DETOUR_SIGMA^2) per joint and intermediate);
+# detour 0 is the direct move.
+DETOUR_SIGMA = 0.15
+# seed_plan tries the detours on the C^2 / DETOUR_PRUNE colliding legs of a layer whose direct
+# move is fastest (`detour_edges` keep). Measured (session 7, 128 coherent candidates, 3 keys):
+# the same DP cost as trying every leg on Scene II and III, 4x and 5x faster (9.5 -> 2.4 s,
+# 16.6 -> 3.3 s); C^2 / 16 lost 1% on one Scene II key.
+DETOUR_PRUNE = 8
+# Damped-least-squares steps (and damping) of `project_onto`.
+PROJECT_STEPS = 30
+PROJECT_DAMPING = 1e-3
+
+
+def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
+    """A configuration with the tip on `target` (2,) near q (n,): damped least squares from q
+    in time-scaled joints (theta_j / thetadot_j, so each step is the least joint *time*), kept
+    in the limits, then `kinematics.reach_task` to land exactly. Returns (config (n,), miss)."""
+    lengths, base, lo, hi = problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi
+    scale = problem.joint_velocity  # theta = scale * s: s in seconds of joint motion
+
+    def step(theta, _):
+        jac = jax.jacfwd(kinematics.tip)(theta, lengths, base) * scale  # d tip / d s
+        err = target - kinematics.tip(theta, lengths, base)
+        ds = jac.T @ jnp.linalg.solve(jac @ jac.T + PROJECT_DAMPING * jnp.eye(2), err)
+        return jnp.clip(theta + scale * ds, lo, hi), None
+
+    theta, _ = jax.lax.scan(step, chrom_lib.in_limits(problem, q), None, length=steps)
+    theta = kinematics.reach_task(theta, target, lengths, base, lo, hi)
+    return theta, jnp.linalg.norm(kinematics.tip(theta, lengths, base) - target)
+
+
+def coherent_candidates(key, problem: Problem, targets, num: int):
+    """`num` configurations per target (T, 2) that belong together: candidate k of every
+    target is the projection (`project_onto`) of one random configuration q_k, so candidates
+    k of two targets are close in joint time whenever both IK manifolds pass near q_k, the
+    posture a whole cycle can keep. (Independent samples per target rarely line up so.)
+    Returns (configs (T, num, n), miss (T, num))."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    q = jax.random.uniform(key, (num, problem.num_joints), lo.dtype, lo, hi)
+    each = jax.vmap(lambda qk, t: project_onto(problem, qk, t), in_axes=(0, None))
+    return jax.lax.map(lambda t: each(q, t), targets)
+
+
+def detour_edges(problem: Problem, configs, detours, motion_samples: int, price, keep=None):
+    """(cost (M, C, C), which (M, C, C) int32): every leg from candidate a at position i to b
+    at i + 1 costed (`leg_cost`, time + price x violation) through each of the detours
+    (D, r, n) offsets, the cheapest kept (`which` says which detour; detour 0 is the direct
+    move, offsets 0). `layer_edges` over (configs, configs rolled by one position)."""
+    nxt = jnp.roll(configs, -1, axis=0)
+    return layer_edges(problem, configs, nxt, detours, motion_samples, price, keep)
+
+
+def layer_edges(problem: Problem, a_sets, b_sets, detours, motion_samples: int, price, keep):
+    """(cost (L, C, C), which (L, C, C) int32): for each of L layers, every leg from candidate
+    a of `a_sets` (L, C, n) to b of `b_sets` (L, C, n), costed as in `detour_edges`.
+
+    `keep` (static int, or None for every pair): only the `keep` colliding pairs of a layer
+    whose direct move is fastest try the other detours. No detour can beat a collision-free
+    direct move (a detour's time is at least the direct move's: eq. 6's sum of per-move maxima
+    is at least the max of the sums, and violation is >= 0), so the pruning only loses detours
+    of colliding legs that are slow even before they go round anything. The pair of slots 0
+    (the chromosome's own leg, in `seed_plan` and `screen_tours`) is tried whenever it
+    collides, so its own offsets among the detours always count."""
+    c = a_sets.shape[1]
+
+    def cost_of(a, b, off):
+        t, v = leg_cost(problem, a, b, off, motion_samples)
+        return t + price * v, v
+
+    if keep is None or keep >= c * c:
+
+        def leg(a, b):
+            cost, _ = jax.vmap(lambda off: cost_of(a, b, off))(detours)
+            best = jnp.argmin(cost)
+            return cost[best], best.astype(jnp.int32)
+
+        def layer(x):
+            a_set, b_set = x
+            return jax.lax.map(lambda a: jax.vmap(lambda b: leg(a, b))(b_set), a_set)
+
+        return jax.lax.map(layer, (a_sets, b_sets))
+
+    def pruned_layer(x):
+        a_set, b_set = x
+        direct, violation = jax.lax.map(
+            lambda a: jax.vmap(lambda b: cost_of(a, b, detours[0]))(b_set), a_set
+        )  # (C, C) each
+        time = direct - price * violation
+        score = jnp.where(violation > 0, -time, -jnp.inf).reshape(-1)
+        # slot 0 to slot 0 (the own leg) is always tried when it collides
+        score = score.at[0].set(jnp.where(violation[0, 0] > 0, jnp.inf, -jnp.inf))
+        _, idx = jax.lax.top_k(score, keep)  # the fastest colliding direct moves
+        ia, ib = idx // c, idx % c
+
+        def tried(i, j):
+            cost, _ = jax.vmap(lambda off: cost_of(a_set[i], b_set[j], off))(detours[1:])
+            best = jnp.argmin(cost)
+            return cost[best], best.astype(jnp.int32) + 1
+
+        cost_d, which_d = jax.lax.map(lambda ij: tried(*ij), (ia, ib), batch_size=64)
+        flat = direct.reshape(-1)
+        better = cost_d < flat[idx]
+        cost = flat.at[idx].set(jnp.where(better, cost_d, flat[idx]))
+        which = jnp.zeros(c * c, jnp.int32).at[idx].set(jnp.where(better, which_d, 0))
+        return cost.reshape(c, c), which.reshape(c, c)
+
+    return jax.lax.map(pruned_layer, (a_sets, b_sets))
+
+
+def cycle_cost(node, edge):
+    """The cost `cycle_dp` finds (node (M, C), edge (M, C, C) as there), without the choice:
+    a min-plus product of the M legs, the cheapest closed path over every start. M >= 2."""
+    m = node.shape[0]
+    paths = node[0][:, None] + edge[0] + node[1][None]  # (start, candidate at position 1)
+
+    def forward(paths, i):
+        through = paths[:, :, None] + edge[i][None]  # (start, a at i, b at i + 1)
+        return jnp.min(through, axis=1) + node[i + 1][None], None
+
+    paths, _ = jax.lax.scan(forward, paths, jnp.arange(1, m - 1))
+    return jnp.min(paths + edge[m - 1].T)
+
+
+def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, detours: int, own_inter):
+    """What `seed_plan` and `screen_tours` give the cycle DP, from one key: the candidates
+    (T, num, n) (`own` (T, n) in slot 0, num - 1 coherent ones for `targets` (T, 2)), their
+    node violations, the detours (D + M, r, n): the direct move, the chromosome's own keyed
+    offsets `own_inter` (M, r, n) (so slot 0's cycle costs no more than the chromosome's own
+    legs) and D - 1 sampled offsets of r intermediates, the violation price and the pruning's
+    `keep`."""
+    key_q, key_d = jax.random.split(key)
+    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
+    configs, node = _with_own(problem, own, targets, coherent, miss)
+    shape = (detours - 1, r, own.shape[-1])
+    sampled = DETOUR_SIGMA * jax.random.normal(key_d, shape, configs.dtype)
+    offsets = jnp.concatenate(
+        [jnp.zeros_like(sampled[:1]), own_inter.astype(configs.dtype), sampled]
+    )
+    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    return configs, node, offsets, price, max(1, num * num // DETOUR_PRUNE)
+
+
+def seed_plans(
+    key,
+    problem: Problem,
+    chrom: Chromosome,
+    num: int,
+    motion_samples: int,
+    detours: int = 16,
+    top: int = 1,
+):
+    """`top` keyed chromosomes for `chrom`'s tour from `num` - 1 coherent candidates per task
+    plus the chromosome's own configurations (slot 0): the cheapest cycles through `top`
+    different candidates at tour position 0 (`cycle_dp_all`), cheapest first, over legs with
+    `detours` sampled detours (`detour_edges`, the direct move among them, tried on the fastest
+    1 / DETOUR_PRUNE of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
+    (Chromosome with a leading axis `top`, their DP costs (top,): time s + VIOLATION_PRICE x
+    violation)."""
+    configs, node, offsets, edge, which = _tour_legs(
+        key, problem, chrom, num, motion_samples, detours
+    )
+    choices, totals = cycle_dp_all(node, edge)
+    order = jnp.argsort(totals, stable=True)[:top]  # the first of equals, as cycle_dp
+    plans = jax.vmap(lambda c: _plan_of(chrom, configs, offsets, which, c))(choices[order])
+    return plans, totals[order]
+
+
+def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, motion_samples, detours):
+    """The cycle DP's inputs for `chrom`'s tour (`_dp_inputs`, `detour_edges`): candidates
+    (M, num, n) in tour order, node costs (M, num) and edges (M, num, num) both in seconds
+    (violation priced), the detours' offsets (D, r, n) and which detour each edge takes."""
+    r = chrom.inter.shape[1]
+    configs, node, offsets, price, keep = _dp_inputs(
+        key,
+        problem,
+        chrom.task[chrom.tour],
+        problem.tasks[chrom.tour],
+        r,
+        num,
+        detours,
+        chrom.inter,
+    )
+    edge, which = detour_edges(problem, configs, offsets, motion_samples, price, keep)
+    return configs, price * node, offsets, edge, which
+
+
+def _plan_of(chrom: Chromosome, configs, offsets, which, choice) -> Chromosome:
+    """`chrom` with, at every tour position i, candidate choice[i] of `configs` (M, C, n) and
+    the detour `which` (M, C, C) picks out of `offsets` (D, r, n) for the leg leaving it."""
+    m = configs.shape[0]
+    task = configs[jnp.arange(m), choice]
+    inter = offsets[which[jnp.arange(m), choice, jnp.roll(choice, -1)]]
+    return chrom._replace(
+        task=chrom.task.at[chrom.tour].set(task), inter=chrom.inter.at[chrom.tour].set(inter)
+    )
+
+
+def fold_signature(configs) -> jax.Array:
+    """(...,) int32: which way the arm folds at each joint after the first, for configurations
+    (..., n): bit j - 1 is set where joint j, wrapped into [-pi, pi), is positive. 2^(n - 1)
+    signatures; a whole cycle in one of them is one posture family (Scene II's two basins on
+    the same tour fold opposite ways at joints 1 and 2)."""
+    bent = kinematics.wrap_angle(configs[..., 1:], -jnp.pi) > 0
+    return bent.astype(jnp.int32) @ (2 ** jnp.arange(configs.shape[-1] - 1, dtype=jnp.int32))
+
+
+def fold_plans(
+    key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
+):
+    """One keyed chromosome per fold signature for `chrom`'s tour: the cheapest cycle (the
+    cycle DP) whose candidate at every tour position has signature s (`fold_signature`), over
+    the candidates and legs `seed_plans` uses with the same arguments. `seed_plans` ranks all
+    cycles together, and its cheapest ones stay in the basin of the chromosome's own
+    configurations, whose legs its own offsets fit; here every posture family gets a plan for
+    the polish to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
+    VIOLATION_PRICE x violation, inf where some position has no candidate of signature s)."""
+    configs, node, offsets, edge, which = _tour_legs(
+        key, problem, chrom, num, motion_samples, detours
+    )
+    folds = fold_signature(configs)  # (M, C)
+
+    def plan(s):
+        choice, total = cycle_dp(jnp.where(folds == s, node, jnp.inf), edge)
+        return _plan_of(chrom, configs, offsets, which, choice), total
+
+    return jax.vmap(plan)(jnp.arange(2 ** (problem.num_joints - 1)))
+
+
+def seed_plan(
+    key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
+):
+    """A keyed chromosome for `chrom`'s tour: `seed_plans`' cheapest. Returns
+    (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
+    plans, costs = seed_plans(key, problem, chrom, num, motion_samples, detours, 1)
+    return jax.tree_util.tree_map(lambda x: x[0], plans), costs[0]
+
+
+seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4, 5))
+seed_plans_jit = jax.jit(seed_plans, static_argnums=(3, 4, 5, 6))
+fold_plans_jit = jax.jit(fold_plans, static_argnums=(3, 4, 5))
+
+
+# Screening of the tours next to the run's best one: candidates per task, motion samples and
+# detours per leg of its small seed_plan.
+SCREEN_CANDIDATES = 64
+SCREEN_MOTION_SAMPLES = 4
+SCREEN_DETOURS = 16
+# How many of the best screened tours get the full seed_plan (the cheapest plan wins); 2
+# measured no better on Scene II seeds 3-4 (9.52, 9.69 s against 9.25, 9.48 with 1).
+SCREEN_FINALISTS = 1
+# Motion samples per move of the full seed_plan (the next run checks 16 and mends the rest).
+SEED_MOTION_SAMPLES = 8
+# Up to this many orders of positions 1..M-1 ((M - 1)! <= MAX_ALL_TOURS: M <= 7) the screen
+# costs every tour; above, the 2-opt and or-opt neighbours of the run's best tour.
+MAX_ALL_TOURS = 720
+
+
+def screened_tours(tour) -> jax.Array:
+    """(T, M) int32: `tour` (M,) first, then the other tours the screen costs. Position 0
+    stays (each cycle appears once per direction: legs with detours cost differently either
+    way). Every order of the other positions when there are at most MAX_ALL_TOURS of them;
+    else every tour one 2-opt move (a segment of positions 1..M-1 reversed) or one or-opt move
+    (one position moved elsewhere) away. Static shapes: T depends on M only."""
+    m = tour.shape[0]
+    if math.factorial(m - 1) <= MAX_ALL_TOURS:
+        rows = [(0, *p) for p in itertools.permutations(range(1, m))]  # the identity first
+    else:
+        rows = [tuple(range(m))]
+        for i in range(1, m - 1):
+            for j in range(i + 1, m):
+                idx = list(range(m))
+                idx[i : j + 1] = idx[i : j + 1][::-1]
+                rows.append(tuple(idx))
+        for i in range(1, m):
+            for j in range(1, m):
+                idx = [k for k in range(m) if k != i]
+                idx.insert(j, i)
+                rows.append(tuple(idx))
+        rows = list(dict.fromkeys(rows))  # distinct, in order
+    return tour[jnp.asarray(rows)].astype(jnp.int32)
+
+
+def screen_tours(key, problem: Problem, chrom: Chromosome):
+    """(tours (T, M), DP costs (T,)): `chrom`'s tour and the other `screened_tours`, each
+    costed by the cycle DP over the same SCREEN_CANDIDATES candidates per task (the
+    chromosome's own configuration and coherent ones) with SCREEN_MOTION_SAMPLES motion samples
+    and SCREEN_DETOURS sampled detours per leg (pruned as in `seed_plan`). The legs are costed
+    once per ordered pair of tasks, M (M - 1) layers of C^2 (what costing the M legs of M - 1
+    tours would take), and every tour's cost is then a min-plus product over its legs."""
+    (m, r), c = chrom.inter.shape[:2], SCREEN_CANDIDATES
+    tours = screened_tours(chrom.tour)
+    configs, node, offsets, price, keep = _dp_inputs(
+        key, problem, chrom.task, problem.tasks, r, c, SCREEN_DETOURS, chrom.inter
+    )  # in task order: the same candidates and detours as seed_plan's on any tour
+    src, dst = np.nonzero(~np.eye(m, dtype=bool))
+    pair, _ = layer_edges(
+        problem, configs[src], configs[dst], offsets, SCREEN_MOTION_SAMPLES, price, keep
+    )
+    edge = jnp.full((m, m, c, c), jnp.inf, pair.dtype).at[src, dst].set(pair)
+
+    def cost(tour):
+        return cycle_cost(price * node[tour], edge[tour, jnp.roll(tour, -1)])
+
+    return tours, jax.lax.map(cost, tours, batch_size=8)
+
+
+screen_tours_jit = jax.jit(screen_tours)

@@ -1,0 +1,259 @@
+"""`solve`: a scene to a verified Result, read top to bottom: settings (settings.py), the
+successive GA runs (runs.py), the candidates (candidates.py: every run's best, the cluster DP's
+and fold plans, the polish), the choice (candidates.choose, by the exact checker; one retry run
+with denser motion samples when every candidate collides), the result (eq. 5-9 terms and the
+exact check), refined by gradient for the ga+refine variant.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump.evolution import constraint, ga, memetic, memory
+from jaxbump.evolution import settings as settings_lib
+from jaxbump.evolution.settings import Settings
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model import objective
+from jaxbump.model.checker import Verification, verify
+from jaxbump.search import checkpoint as checkpoint_lib
+from jaxbump.search import history as history_lib
+from jaxbump.search import pool as cand
+from jaxbump.search import runs as runs_lib
+from jaxbump.search.guard import check_objective
+from jaxbump.search.history import History
+from jaxbump.search.pool import choose
+from jaxbump.search.result import Result
+from jaxbump.world.problem import Plan, make_problem
+from jaxbump.world.scene import Scene
+
+# When the chosen plan collides (exact check), one more run with this many times the motion
+# samples (at least 8 before, at most MAX_MOTION_SAMPLES after), seeded from the best candidates
+# (0: no retry). Its generations count in the result's `generations`.
+RETRY_MOTION_FACTOR = 2
+
+MAX_MOTION_SAMPLES = 64
+
+# Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
+# per-call budget; the final polish of one chromosome can afford many more).
+FINAL_REFINE_STEPS = 300
+
+
+class Solution(NamedTuple):
+    """result: what result.json holds. ga_result: for the ga+refine variant, the Result of the
+    same GA run before refinement (its wall time stops there), else None."""
+
+    result: Result
+    plan: Plan
+    verification: Verification
+    history: History
+    settings: Settings
+    ga_result: Result | None = None
+
+
+def solve(
+    scene: Scene,
+    *,
+    seed: int | None = None,
+    population: int | None = None,
+    generations: int | None = None,
+    progress: bool = False,
+    chunk: int = 25,
+    tour=None,
+    checkpoint=None,
+    checkpoint_every: int = 4,
+    resume=None,
+    devices: int = 1,
+    **overrides,
+) -> Solution:
+    """Solve a scene with the GA; every figure of the Result is from the exact checker or eq. 9.
+
+    Keyword overrides take any [ga] key (preset, encoding, elitism, runs, ...). `tour` (1-based
+    task ids) fixes the tour: the GA then searches the configurations only.
+    `checkpoint` (a folder): save the loop's state there every `checkpoint_every` chunks
+    (jaxbump/search/checkpoint.py). `resume` (a folder): continue from its newest checkpoint; the
+    settings are the checkpoint's (any given here must equal them), and the Result equals that
+    of an uninterrupted solve except `wall_time_s`, which adds the time spent before the stop.
+    `devices`: shard the population over this many devices (ga.GAConfig.devices).
+    """
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    given = dict(seed=seed, population=population, generations=generations, **overrides)
+    s, config, params = _settings(scene, resume, devices, given)
+    ids = _tour_ids(scene, tour)
+    j = runs_lib.job(scene, make_problem(scene), s, config, params, ids, chunk)
+    ck = None if resume is None else runs_lib.load_checkpoint(resume, j)
+    # compiles the chunk `run` calls, and the first run's init (cached)
+    memory.check_memory(j.problem, config, chunk, j.starts[0])
+    runs = runs_lib.run_all(
+        j, ck, progress=progress, checkpoint=checkpoint, checkpoint_every=checkpoint_every
+    )
+    pool = _final_pool(runs, j)
+    plan, check, index = choose(scene, j.problem, config, pool)
+    generations, runs_done = runs.generations, s.runs
+    if not check.collision_free and RETRY_MOTION_FACTOR and s.preset != "paper":
+        plan, check, index, pool, more = _retry(runs.key, j, pool)
+        generations, runs_done = generations + more, runs_done + 1
+    check_objective(scene, j.problem, plan, config, "for the plan found")
+    counts = dict(
+        generations=generations,
+        evaluations=s.population * (generations + runs_done),
+        seed=s.seed,
+    )
+    return _solution(j, runs, plan, check, cand.rows(pool, int(index)), counts)
+
+
+def _settings(scene: Scene, resume, devices: int, given: dict):
+    """settings.resolve, with a checkpoint's settings (checked) under the given ones."""
+    if resume is not None:
+        saved = checkpoint_lib.read_settings(resume)
+        _check_saved_settings(saved, settings_lib.of_scene(scene), resume)
+        given = {**saved, **{k: v for k, v in given.items() if v is not None}}
+    return settings_lib.resolve(scene, devices=devices, **given)
+
+
+def _tour_ids(scene: Scene, tour):
+    """A caller's fixed tour (1-based ids) as (M,) int32 0-based, or None."""
+    if tour is None:
+        return None
+    ids = np.asarray(tour, int) - 1
+    if sorted(ids.tolist()) != list(range(scene.num_tasks)):
+        raise ValueError(f"tour must be a permutation of 1..{scene.num_tasks}, got {tour}")
+    return jnp.asarray(ids, jnp.int32)
+
+
+def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
+    """Every run's candidates, the DP's and fold plans for the best (cluster-seeded runs), the
+    fastest polished."""
+    s, problem, config = j.settings, j.problem, j.config
+    pool = cand.joined(*runs.candidates)
+    if s.polish and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
+        pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
+    if s.polish:
+        pool = cand.polish(problem, config, pool, s.polish, cand.polish_steps(s))
+    return pool
+
+
+def _retry(key, j: runs_lib.Job, pool):
+    """Before giving up: one more run, as long as one of the others, that samples every move
+    RETRY_MOTION_FACTOR times as densely, seeded from the best candidates. Returns (plan,
+    check, index, the pool with its candidates, its generations)."""
+    s, problem, config = j.settings, j.problem, j.config
+    key, key_retry = jax.random.split(key)
+    denser = RETRY_MOTION_FACTOR * max(config.motion_samples, 8)
+    retry = config._replace(motion_samples=min(MAX_MOTION_SAMPLES, denser))
+    energies, violations, _ = cand.pool_terms(problem, pool, config)
+    best_first = jnp.argsort(constraint.order_key(energies, violations, config))
+    num_seeds = int(s.seeding_fraction * s.population)
+    k = min(max(num_seeds, 1), pool.tour.shape[0])
+    state, _ = ga.run(
+        key_retry,
+        problem,
+        runs_lib.first_params(j),
+        retry,
+        generations=s.generations,
+        stall_generations=s.stall_generations,
+        chunk=j.chunk,
+        seeds=cand.rows(pool, best_first[:k]),
+        start_tour=j.tour,
+    )
+    pool = cand.joined(pool, ga.top_individuals_jit(state, cand.NUM_CANDIDATES))
+    plan, check, index = choose(j.scene, problem, retry, pool)
+    return plan, check, index, pool, int(state.generation)
+
+
+def _solution(j: runs_lib.Job, runs: runs_lib.Runs, plan, check, chosen, counts) -> Solution:
+    """The Result (refined by gradient for ga+refine, `_final_refine`) and the Solution."""
+    scene, problem, s, config = j.scene, j.problem, j.settings, j.config
+    info, ga_result = {}, None
+    if s.variant != "ga":
+        info["variant"] = s.variant
+    if s.variant == "ga+refine":
+        wall_ga = time.perf_counter() - runs.start
+        ga_result = make_result(scene, problem, plan, check, wall_time_s=wall_ga, **counts)
+        plan, check, info["refinement"] = _final_refine(
+            scene, problem, config, s, chosen, plan, check
+        )
+        eq9 = config._replace(motion_samples=0)  # the refined plan is judged by eq. 9
+        check_objective(scene, problem, plan, eq9, "after refinement")
+    elif s.variant == "memetic":
+        info.update(memetic_info(s))
+    wall = time.perf_counter() - runs.start
+    result = make_result(scene, problem, plan, check, wall_time_s=wall, **counts, **info)
+    return Solution(result, plan, check, history_lib.joined(runs.history), s, ga_result)
+
+
+def memetic_info(s: Settings) -> dict:
+    """What a memetic Result says about its refinement."""
+    return {
+        "variant": "memetic",
+        "refinement": f"memetic: best {s.refine_top} refined every {s.refine_every} generations",
+    }
+
+
+def _check_saved_settings(saved: dict, base: Settings, folder) -> None:
+    """A checkpoint's settings must name every Settings field with a value of its type (they
+    are compared in full, with the scene's fingerprint, when the checkpoint is loaded)."""
+    for field in Settings._fields:
+        want = type(getattr(base, field))
+        value = saved.get(field)
+        ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            ok = True
+        if not ok:
+            raise checkpoint_lib.CheckpointError(
+                f"{checkpoint_lib.latest(folder)}: settings: {field}: expected "
+                f"{want.__name__}, got {value!r}"
+            )
+
+
+def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
+    """The ga+refine variant: refine the chosen chromosome; keep the refined plan only if the
+    exact checker finds it collision-free (when the unrefined one was) and its eq. 9 E is not
+    higher. Returns (plan, check, what happened)."""
+    from jaxbump.evolution.gradient import refine
+
+    rconfig = memetic.refine_config(config)._replace(
+        steps=FINAL_REFINE_STEPS, optimizer=s.refine_optimizer
+    )
+    out = refine(problem, chrom_lib.as_rows(chrom), rconfig)
+    new_plan = chrom_lib.decode(problem, chrom_lib.take(out.chromosome, 0), config.encoding)
+    old_e = float(objective.energy(problem, plan))
+    new_e = float(objective.energy(problem, new_plan))
+    new_check = verify(scene, new_plan)
+    if check.collision_free and not new_check.collision_free:
+        return plan, check, "rejected: the refined plan collides (exact check); GA plan kept"
+    if not new_e <= old_e and not (new_check.collision_free and not check.collision_free):
+        return plan, check, f"rejected: refined E {new_e:.6g} > GA E {old_e:.6g}; GA plan kept"
+    if new_e == old_e:
+        return plan, check, "no change: no refined iterate was better; GA plan kept"
+    return new_plan, new_check, f"accepted: E {old_e:.6g} -> {new_e:.6g}"
+
+
+def make_result(scene, problem, plan: Plan, check: Verification, **info) -> Result:
+    """A Result from a Plan: eq. 5-9 terms in float32 as the optimizer sees them, the rest from
+    the exact check."""
+    terms = objective.terms(problem, plan)
+    return Result(
+        scene=scene.name,
+        tour=[int(t) + 1 for t in np.asarray(plan.tour)],
+        task_configs=np.asarray(plan.task_configs, float).tolist(),
+        intermediate_configs=np.asarray(plan.intermediate_configs, float).tolist(),
+        cycle_time=float(terms.cycle_time),
+        flat=float(terms.flatness),
+        position_error=float(terms.position_error),
+        max_position_error=check.max_position_error,
+        objective=float(terms.energy),
+        collision_free=check.collision_free,
+        min_clearance=check.min_clearance,
+        generations=int(info["generations"]),
+        evaluations=int(info["evaluations"]),
+        wall_time_s=round(float(info["wall_time_s"]), 3),
+        seed=int(info["seed"]),
+        variant=info.get("variant"),
+        refinement=info.get("refinement"),
+    )

@@ -1,0 +1,183 @@
+"""`jaxbump bench`: throughput of the compiled objective and of whole generations.
+
+Compiles once (timed), then times the search objective alone on a population and whole GA
+generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk`), medians over
+repeats, and the two peers on the same chromosomes in the same process: the NumPy peer
+(jaxbump/tools/numpy_peer.py) and, when numba is installed (extra `bench`), the native peer
+(jaxbump/tools/native_peer.py, a hand-written prange loop); the JSON says why a peer was not run
+(`numpy_peer`, `native_peer`). A benchmark, not a test: the figures
+depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import importlib
+import resource
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump.evolution import evaluation, ga
+from jaxbump.evolution import settings as settings_lib
+from jaxbump.tools import cache
+from jaxbump.world.problem import make_problem
+from jaxbump.world.scene import Scene
+
+NATIVE_MISSING = "not run: numba is not installed (pip install 'jaxbump[bench]')"
+
+
+def load_peer(name: str = "numpy_peer"):
+    """A peer module of the package (`numpy_peer` or `native_peer`), or None when its
+    dependency (numba, for the native peer) is not installed."""
+    try:
+        return importlib.import_module(f"jaxbump.tools.{name}")
+    except ImportError as err:
+        if getattr(err, "name", None) == "numba":
+            return None
+        raise
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def bench(
+    scene: Scene,
+    *,
+    population: int = 10_000,
+    generations: int = 10,
+    repeats: int = 5,
+    preset: str | None = None,
+    motion_samples: int | None = None,
+    numpy_peer: bool = True,
+    native_peer: bool = True,
+    seed: int = 0,
+    devices: int = 1,
+    islands: int | None = None,
+) -> dict:
+    """Measure; returns the figures as a dict (the keys `jaxbump bench --json` prints).
+    `devices`: the population sharded over this many devices (ga.GAConfig.devices).
+    `compile_s` is warm when the persistent compilation cache (jaxbump/tools/cache.py) already holds
+    the programs; `compilation_cache` says which cache was in use (None: off)."""
+    s, config, _ = settings_lib.resolve(
+        scene,
+        devices=devices,
+        population=population,
+        preset=preset,
+        motion_samples=motion_samples,
+        islands=islands,
+    )
+    problem = make_problem(scene)
+    params = settings_lib.params_of(s, horizon=10**9)
+    never = jnp.int32(2**30)
+    key = jax.random.key(seed)
+
+    shape = ga.init_shapes(problem, config)
+    start = time.perf_counter()
+    init = ga.lower_init(key, problem, config).compile()
+    chunk = ga.run_chunk.lower(
+        shape,
+        problem,
+        params,
+        never,
+        never,
+        config=config,
+        length=generations,
+    ).compile()
+    evaluate = (
+        jax.jit(evaluation.population_energy, static_argnames="config")
+        .lower(problem, shape.population, config)
+        .compile()
+    )
+    compile_s = time.perf_counter() - start
+
+    state = jax.block_until_ready(init(key, problem, *ga.init_inputs(problem, config)))
+    population_now = state.population
+    jax.block_until_ready(evaluate(problem, population_now))  # warm
+    eval_s = _median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)
+
+    holder = {"state": state}
+
+    def generation_block():
+        holder["state"], _ = chunk(holder["state"], problem, params, never, never)
+        jax.block_until_ready(holder["state"])
+
+    generation_block()  # warm
+    chunk_s = _median_time(generation_block, repeats)
+
+    out = {
+        "scene": scene.name,
+        "population": population,
+        "generations": generations,
+        "repeats": repeats,
+        "preset": s.preset,
+        "motion_samples": s.motion_samples,
+        "points_per_evaluation": _points_per_evaluation(scene, s.motion_samples),
+        "evaluations_per_s": population / eval_s,
+        "generations_per_s": generations / chunk_s,
+        "individuals_per_s": population * generations / chunk_s,
+        "compile_s": compile_s,
+        "peak_rss_mb": None,
+        "numpy_evaluations_per_s": None,
+        "speedup_vs_numpy": None,
+        "native_evaluations_per_s": None,
+        "speedup_vs_native": None,
+        "native_threads": None,
+        "native_compile_s": None,
+        "compilation_cache": None if cache.directory() is None else str(cache.directory()),
+        "devices": devices,
+        "islands": s.islands,
+        "devices_visible": jax.device_count(),
+        "platform": jax.devices()[0].platform,
+    }
+    chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
+    out["numpy_peer"] = "run" if numpy_peer else "off (--no-numpy)"
+    out["native_peer"] = "run" if native_peer else "off (--no-native)"
+    peer_module = load_peer() if numpy_peer else None
+    if peer_module is not None:
+        peer = peer_module.Peer(scene)
+        peer_s = _median_time(
+            lambda: peer.search_energy(
+                *chroms, s.encoding, s.motion_samples, violation_price=s.violation_price
+            ),
+            max(1, min(repeats, 3)),
+        )
+        out["numpy_evaluations_per_s"] = population / peer_s
+        out["speedup_vs_numpy"] = out["evaluations_per_s"] / out["numpy_evaluations_per_s"]
+    native_module = load_peer("native_peer") if native_peer else None
+    if native_peer and native_module is None:
+        out["native_peer"] = NATIVE_MISSING
+    if native_module is not None:
+        native = native_module.NativePeer(scene)
+        kwargs = dict(violation_price=s.violation_price)
+        start = time.perf_counter()
+        native.search_energy(*(x[:2] for x in chroms), s.encoding, s.motion_samples, **kwargs)
+        out["native_compile_s"] = time.perf_counter() - start
+        native_s = _median_time(
+            lambda: native.search_energy(*chroms, s.encoding, s.motion_samples, **kwargs),
+            repeats,
+        )
+        out["native_evaluations_per_s"] = population / native_s
+        out["speedup_vs_native"] = out["evaluations_per_s"] / out["native_evaluations_per_s"]
+        out["native_threads"] = native_module.numba.get_num_threads()
+    out["peak_rss_mb"] = peak_rss_mb()
+    return out
+
+
+def _points_per_evaluation(scene: Scene, motion_samples: int) -> int:
+    """Surface points one search-energy evaluation reads."""
+    configs = scene.num_tasks * (1 + scene.intermediate)
+    return configs * (1 + motion_samples) * scene.num_joints * scene.link_samples
