@@ -31,7 +31,7 @@ import jaxbump
 if sys.argv[2] == "solve":
     scene = jaxbump.load_scene(sys.argv[1])
     # the cache is under test, not the search: the paper's GA alone (no cluster seeding, no
-    # polish, no motion samples: the fewest programs)
+    # refinement, no motion samples: the fewest programs)
     sol = jaxbump.solve(scene, seed=0, population=16, generations=4, runs=1, preset="paper")
     found = {"cycle_time": sol.result.cycle_time, "tour": list(sol.result.tour)}
 else:  # one small program

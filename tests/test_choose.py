@@ -89,29 +89,29 @@ def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(poo
     assert int(index) == first
 
 
-def test_polish_refines_the_fastest_distinct_candidates_the_search_finds_clear(pool_and_scene):
+def test_refine_pool_refines_the_fastest_distinct_candidates_the_search_finds_clear(pool_and_scene):
     scene, problem, config, pool, facts = pool_and_scene
     k = 4
-    # a duplicate of the fastest clear candidate: polished once, not twice
+    # a duplicate of the fastest clear candidate: refined once, not twice
     energy, violation = (
         np.asarray(x)
         for x in jax.jit(evaluation.population_terms, static_argnums=2)(problem, pool, config)
     )
     times = np.array([t for _, _, t in facts])  # the oracle's (NumPy) cycle times
-    clear = violation <= pool_lib.POLISH_VIOLATION
+    clear = violation <= pool_lib.REFINE_VIOLATION
     assert clear.sum() > k and (~clear).any() and (times[~clear] < times[clear].max()).any()
     expected = [int(i) for i in np.argsort(np.where(clear, times, np.inf))[:k]]
     doubled = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[expected[0]][None]]), pool)
-    out = pool_lib.polish(problem, config, doubled, k, steps=25)
+    out = pool_lib.refine_pool(problem, config, doubled, k, steps=25)
     size = doubled.tour.shape[0]
     assert out.tour.shape[0] == size + k
     for leaf, given in zip(out, doubled, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf[:size]), np.asarray(given))
     refined = chrom_lib.take(out, jnp.arange(size, size + k))
     np.testing.assert_array_equal(np.asarray(refined.tour), np.asarray(pool.tour)[expected])
-    # k not a multiple of POLISH_BATCH: k rows come back, the first batch the same as above
-    six = pool_lib.polish(problem, config, doubled, 6, steps=25)
-    assert pool_lib.POLISH_BATCH == 4 and six.tour.shape[0] == size + 6
+    # k not a multiple of REFINE_BATCH: k rows come back, the first batch the same as above
+    six = pool_lib.refine_pool(problem, config, doubled, 6, steps=25)
+    assert pool_lib.REFINE_BATCH == 4 and six.tour.shape[0] == size + 6
     for a, b in zip(six, out, strict=True):
         np.testing.assert_array_equal(np.asarray(a[: size + k]), np.asarray(b))
     e_new, _ = jax.jit(evaluation.population_terms, static_argnums=2)(problem, refined, config)
@@ -135,15 +135,15 @@ def arm_tips(scene, task_configs):
     return np.stack([arm_points(scene, t)[:, -1] for t in task_configs])
 
 
-def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
+def test_final_dp_plans_join_the_pool_refined(pool_and_scene, monkeypatch):
     """_with_dp_plans, one round: the pool unchanged, then FINAL_DP_PLANS DP plans on the best
-    candidate's tour and the same plans polished: every tip on its point (the oracle's
-    kinematics), the polished ones at or below their starts by the search energy."""
+    candidate's tour and the same plans refined: every tip on its point (the oracle's
+    kinematics), the refined ones at or below their starts by the search energy."""
     scene, problem, config, pool, _ = pool_and_scene
     monkeypatch.setattr(pool_lib, "FINAL_DP_PLANS", 3)
     monkeypatch.setattr(pool_lib, "FINAL_DP_ROUNDS", 1)
     monkeypatch.setattr(pool_lib, "FINAL_FOLD_PLANS", False)
-    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)  # polish: the short steps
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)  # refinement: the short steps
     out = pool_lib.with_dp_plans(jax.random.key(1), problem, config, pool, s)
     size = pool.tour.shape[0]
     assert out.tour.shape[0] == size + 6
@@ -161,17 +161,17 @@ def test_final_dp_plans_join_the_pool_polished(pool_and_scene, monkeypatch):
     )
     assert miss.max() <= 1e-4 * scene.size
     e_new, violation_new = (np.asarray(x) for x in terms(problem, new, config))
-    # polish() takes its starts fastest-clear first: the polished row j refines start order[j]
+    # refine_pool() takes its starts fastest-clear first: the refined row j refines start order[j]
     times = np.array([_oracle(scene, chrom_lib.take(plans, i))[2] for i in range(3)])
-    order = np.lexsort((times, violation_new[:3] > pool_lib.POLISH_VIOLATION))
+    order = np.lexsort((times, violation_new[:3] > pool_lib.REFINE_VIOLATION))
     np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)
 
 
 def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_scene, monkeypatch):
     """_with_dp_plans' rounds: round i + 1 re-plans the best of round i's rows and the best
     before (the search's order), and the loop stops after FINAL_DP_PATIENCE rounds in a row
-    that find nothing better. The DP and the polish are stubbed (the DP hands out given rows,
-    the polish returns them twice), so only the loop is under test."""
+    that find nothing better. The DP and the refinement are stubbed (the DP hands out given rows,
+    the refinement returns them twice), so only the loop is under test."""
     scene, problem, config, pool, _ = pool_and_scene
     terms = jax.jit(evaluation.population_terms, static_argnums=2)
     energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
@@ -185,11 +185,11 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
         row = best if len(seen) == 1 else worst  # round 0 finds the held-out best
         return jax.tree_util.tree_map(lambda x: jnp.stack([x] * top), row), jnp.zeros(top)
 
-    def fake_polish(problem, config, plans, k, steps=0):
+    def fake_refine(problem, config, plans, k, steps=0):
         return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:k]]), plans)
 
     monkeypatch.setattr(pool_lib.cluster, "seed_plans_jit", fake_dp)
-    monkeypatch.setattr(pool_lib, "polish", fake_polish)
+    monkeypatch.setattr(pool_lib, "refine_pool", fake_refine)
     monkeypatch.setattr(pool_lib, "FINAL_DP_PLANS", 2)
     monkeypatch.setattr(pool_lib, "FINAL_DP_ROUNDS", 10)
     monkeypatch.setattr(pool_lib, "FINAL_DP_PATIENCE", 3)
@@ -208,9 +208,9 @@ def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_
     assert len(seen) == 10  # never idle long enough: every round runs
 
 
-def test_fold_plans_join_the_pool_polished(pool_and_scene):
+def test_fold_plans_join_the_pool_refined(pool_and_scene):
     """_with_fold_plans: the pool unchanged, then one plan per fold signature that has a
-    candidate at every position (cluster.fold_plans) and the same plans polished, all on the
+    candidate at every position (cluster.fold_plans) and the same plans refined, all on the
     given chromosome's tour with every tip on its point (the oracle's kinematics)."""
     scene, problem, config, pool, _ = pool_and_scene
     s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
@@ -238,7 +238,7 @@ def test_fold_plans_join_the_pool_polished(pool_and_scene):
 
 def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     """_fold_plans with a limit: the `limit` signatures the DP costs least (of those it found),
-    in signature order, each followed by its polished copy; without one, every finite one."""
+    in signature order, each followed by its refined copy; without one, every finite one."""
     scene, problem, config, pool, _ = pool_and_scene
     s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
     best = chrom_lib.take(pool, 8)
@@ -251,10 +251,10 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     finite = np.flatnonzero(np.isfinite(costs))
     assert finite.size >= 3
     cheapest = np.sort(finite[np.argsort(costs[finite])[:2]])
-    plans, polished = pool_lib.fold_plans(key, problem, config, best, s, 2)
-    assert plans.tour.shape[0] == polished.tour.shape[0] == 2
+    plans, refined = pool_lib.fold_plans(key, problem, config, best, s, 2)
+    assert plans.tour.shape[0] == refined.tour.shape[0] == 2
     for leaf, full in zip(plans, every, strict=True):
         np.testing.assert_array_equal(np.asarray(leaf), np.asarray(full)[cheapest])
-    assert (np.asarray(polished.tour) == np.asarray(best.tour)).all()
+    assert (np.asarray(refined.tour) == np.asarray(best.tour)).all()
     plans, _ = pool_lib.fold_plans(key, problem, config, best, s, 100)
     assert plans.tour.shape[0] == finite.size

@@ -1,4 +1,4 @@
-"""jaxbump sweep --cluster (jaxbump/tools/dask_sweep.py): the batches as Dask tasks on loopback, the
+"""jaxbump sweep --dask (jaxbump/tools/dask_sweep.py): the batches as Dask tasks on loopback, the
 rows a local sweep writes run for run, a killed worker's batch retried, a batch that fails twice
 reported with the other rows kept."""
 
@@ -60,7 +60,7 @@ def test_local_two_workers_give_the_local_rows_even_when_one_dies(configs, tmp_p
         done = {}
         thread = threading.Thread(
             target=lambda: done.update(
-                out=dask_sweep.cluster_sweep(spec, tmp_path / "dask", client)
+                out=dask_sweep.sweep_on_dask(spec, tmp_path / "dask", client)
             )
         )
         thread.start()
@@ -133,7 +133,7 @@ def test_a_batch_that_fails_twice_is_reported_and_the_other_rows_are_kept(
     try:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
-        rows, failures = dask_sweep.cluster_sweep(spec, tmp_path / "out", address)
+        rows, failures = dask_sweep.sweep_on_dask(spec, tmp_path / "out", address)
     finally:
         cluster.close()
     assert calls.count(1) == 1 + dask_sweep.RETRIES and sorted(set(calls)) == [0, 1, 2, 3]
@@ -153,8 +153,16 @@ def test_bad_cluster_addresses_are_one_line(configs, tmp_path, capsys):
         dask_sweep.connect("tcp://127.0.0.1:1", timeout="1s")
     spec_file = tmp_path / "spec.toml"
     spec_file.write_text(SPEC.format(configs=configs))
-    args = ["sweep", str(spec_file), "--out", str(tmp_path / "o"), "--cluster", "local:0"]
+    args = ["sweep", str(spec_file), "--out", str(tmp_path / "o"), "--dask", "local:0"]
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err == "jaxbump: --cluster local:0: expected local:K with K >= 1 workers\n"
+    assert err == "jaxbump: --dask local:0: expected local:K with K >= 1 workers\n"
     assert not (tmp_path / "o").exists()
+    # the flag's former name still works, and says it is deprecated
+    args[args.index("--dask")] = "--cluster"
+    assert main([*args, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "jaxbump: --cluster is deprecated, use --dask\n"
+        "jaxbump: --dask local:0: expected local:K with K >= 1 workers\n"
+    )

@@ -99,10 +99,10 @@ def test_smooth_cycle_time_bounds_the_true_one(scene3):
 @pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
 def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     problem = make_problem(scene3)
-    k = pool.POLISH_BATCH
-    if optimizer == "adam":  # the solve's polish at conftest.SMALL: the pinned test's program
+    k = pool.REFINE_BATCH
+    if optimizer == "adam":  # the solve's refinement at conftest.SMALL: the pinned test's program
         resolved = resolve(scene3, **SMALL)
-        config = pool.polish_config(resolved.config, pool.polish_steps(resolved.settings))
+        config = pool.pool_refine_config(resolved.config, pool.pool_refine_steps(resolved.settings))
     else:
         config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
     chroms = repaired(problem, scene3, k, seed=1)

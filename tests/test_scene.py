@@ -127,6 +127,14 @@ def test_unknown_key_suggests(tmp_path):
         load_scene(f)
 
 
+def test_a_renamed_key_is_read_under_its_new_name_with_a_warning():
+    with pytest.warns(FutureWarning, match=r"r\.toml: ga\.polish: renamed to ga\.refine_pool"):
+        s = parse_scene(VALID + "\n[ga]\npolish = 5\n", "r.toml")
+    assert s.ga["refine_pool"] == 5 and "polish" not in s.ga
+    with pytest.raises(SceneError, match=r"ga\.polish: renamed to 'refine_pool', which is set"):
+        parse_scene(VALID + "\n[ga]\npolish = 5\nrefine_pool = 4\n", "r.toml")
+
+
 def test_missing_file_and_binary(tmp_path):
     with pytest.raises(SceneError, match="cannot read"):
         load_scene(tmp_path / "nope.toml")

@@ -1,4 +1,4 @@
-"""Gradient refinement of the angle genes for a fixed tour (optax), the GA's local polish.
+"""Gradient refinement of the angle genes for a fixed tour (optax), the GA's local search.
 
 For a fixed tour the objective is smooth almost everywhere in the angles: the surface is a
 C^(p-1) spline, the kinematics are trigonometric. Two pieces of E are not smooth and are replaced,
@@ -67,7 +67,7 @@ class RefineConfig(NamedTuple):
                     move every step (objective.motion_flatness's `shift`), so over its steps
                     the descent sees every part of every move; the true energy that picks the
                     best iterate keeps the search's fixed samples. Without it a descent towards
-                    an obstacle can park a link between two fixed samples: polished Scene III
+                    an obstacle can park a link between two fixed samples: refined Scene III
                     plans (session 11) went 0.003-0.026 world units into an obstacle there,
                     seen only by the exact checker. Adam only: L-BFGS's curvature pairs and
                     line search need one loss across steps.

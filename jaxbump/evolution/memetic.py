@@ -32,7 +32,7 @@ def memetic(problem, children, energy, violation, state, config: GAConfig):
     top = min(config.refine_top, config.population)
     rconfig = refine_config(config)
 
-    def polish(args):
+    def refine_children(args):
         children, energy, violation = args
         idx = jnp.argsort(order_key(energy, violation, config))[:top]
         out = jax.vmap(refine_one, in_axes=(None, 0, None))(problem, take(children, idx), rconfig)
@@ -51,4 +51,4 @@ def memetic(problem, children, energy, violation, state, config: GAConfig):
         return children, energy, violation
 
     due = (state.generation + 1) % config.refine_every == 0
-    return jax.lax.cond(due, polish, lambda a: a, (children, energy, violation))
+    return jax.lax.cond(due, refine_children, lambda a: a, (children, energy, violation))

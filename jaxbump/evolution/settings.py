@@ -190,12 +190,12 @@ PRESETS = {
         "violation_price": 0.0,
         "euclidean_start": False,
         "cluster_seed": 0,
-        "polish": 0,
+        "refine_pool": 0,
     },
     "default": {
         # Session 11: 300 against 500 per run, seeds 0-9 (README "Session 11"): Scene III
         # median 6.146 -> 6.030 s, wall 86-97 -> 64-78 s; Scene II median 4.262 -> 4.455 s
-        # (worst 4.763 both), wall 41-81 -> 32-50 s. The polish finishes what the GA leaves.
+        # (worst 4.763 both), wall 41-81 -> 32-50 s. The refinement finishes what the GA leaves.
         "generations": 300,
         "encoding": "keyed",
         "selection": "tournament",
@@ -214,7 +214,7 @@ PRESETS = {
         "violation_price": 300.0,
         "euclidean_start": False,
         "cluster_seed": 128,
-        "polish": 16,
+        "refine_pool": 16,
     },
 }
 

@@ -14,7 +14,7 @@ leg between two candidates costed exactly as the search costs it (`leg_cost`: eq
 r + 1 moves, Flat of its intermediates and motion samples), with its intermediate offsets or
 without, and `cycle_dp` picks the cheapest combination. Slot 0 is the chromosome itself, so a
 round is never worse than its start (by the DP's cost: time plus VIOLATION_PRICE seconds per
-unit of violation). Measured in session 5 (README "Not done yet"): as a polish of GA results on
+unit of violation). Measured in session 5 (README "Not done yet"): as a refinement of GA results on
 Scene II it moved a plan by under 1%; it is a tested building block, not in the default GA.
 """
 
@@ -446,7 +446,7 @@ def fold_plans(
     the candidates and legs `seed_plans` uses with the same arguments. `seed_plans` ranks all
     cycles together, and its cheapest ones stay in the basin of the chromosome's own
     configurations, whose legs its own offsets fit; here every posture family gets a plan for
-    the polish to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
+    the refinement to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
     VIOLATION_PRICE x violation, inf where some position has no candidate of signature s)."""
     configs, node, offsets, edge, which = _tour_legs(
         key, problem, chrom, num, motion_samples, detours

@@ -2,9 +2,9 @@
 
 Every run's best individuals are candidates (NUM_CANDIDATES a run). A cluster-seeded run k + 1
 starts from the cluster DP's plans for run k's best on a screened tour (`with_cluster_seed`),
-after run k's candidates are polished (`polished_best`). Before the choice, the DP's plans for
+after run k's candidates are refined (`refined_best`). Before the choice, the DP's plans for
 the best candidate and its fold plans (one posture family each) join the pool
-(`with_dp_plans`), and the fastest candidates are refined by gradient (`polish`). `choose`
+(`with_dp_plans`), and the fastest candidates are refined by gradient (`refine_pool`). `choose`
 then checks candidates with the exact checker, fastest first, and returns the fastest that is
 collision-free and on every task point.
 """
@@ -27,26 +27,26 @@ from jaxbump.world.scene import Scene
 # first, until one is collision-free and on every task point): the fastest feasible plan of a
 # run is often not its lowest E.
 NUM_CANDIDATES = 32
-# The polish before the choice ([ga] polish = K candidates): POLISH_STEPS Adam steps
-# (POLISH_SHORT_STEPS when the GA's generations are fewer) of the gradient refinement
-# (gradient.refine) at POLISH_LEARNING_RATE (rad, decayed to a tenth).
+# The refinement before the choice ([ga] refine_pool = K candidates): REFINE_STEPS Adam steps
+# (REFINE_SHORT_STEPS when the GA's generations are fewer) of the gradient refinement
+# (gradient.refine) at REFINE_LEARNING_RATE (rad, decayed to a tenth).
 # Measured on Scene II's ten default plans (session 10): 100 steps at 0.01 took them 4.2% down
 # (median), 300 at 0.03 6.9%, 1000 at 0.003 7.3%.
-POLISH_STEPS = 300
-POLISH_SHORT_STEPS = 20
-POLISH_LEARNING_RATE = 0.03
-# The candidates the polish takes first: search violation at most this (10 x ga's
+REFINE_STEPS = 300
+REFINE_SHORT_STEPS = 20
+REFINE_LEARNING_RATE = 0.03
+# The candidates the refinement takes first: search violation at most this (10 x ga's
 # FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe).
-POLISH_VIOLATION = 1e-3
+REFINE_VIOLATION = 1e-3
 # Polish every run's candidates before the cluster seed re-plans its best, too: the
-# POLISH_BETWEEN_RUNS_K fastest (at most [ga] polish). Measured (session 12, seeds 0-9, 300
+# REFINE_BETWEEN_RUNS_K fastest (at most [ga] refine_pool). Measured (session 12, seeds 0-9, 300
 # generations): K = 4 against 16 took Scene II's median 4.455 -> 4.270 s and Scene III's
 # 6.030 -> 5.664 s, worst 4.763 -> 4.763 and 6.467 -> 6.378, for 5-9 s less a solve.
-POLISH_BETWEEN_RUNS = True
-POLISH_BETWEEN_RUNS_K = 4
-# The polish refines its K candidates POLISH_BATCH at a time (vmapped), so that one compiled
-# refinement serves both polishes (K = 4 and 16), whatever K: 7 s less compilation a scene.
-POLISH_BATCH = 4
+REFINE_BETWEEN_RUNS = True
+REFINE_BETWEEN_RUNS_K = 4
+# The refinement refines its K candidates REFINE_BATCH at a time (vmapped), so that one compiled
+# refinement serves both refinements (K = 4 and 16), whatever K: 7 s less compilation a scene.
+REFINE_BATCH = 4
 
 
 def distinct(chroms: chrom_lib.Chromosome, energies):
@@ -61,7 +61,7 @@ def distinct(chroms: chrom_lib.Chromosome, energies):
     return keep
 
 
-# Pools are small and change size from run to run (32 a run, plus polished, DP and fold plans):
+# Pools are small and change size from run to run (32 a run, plus refined, DP and fold plans):
 # their gathers and concatenations are done in NumPy, exactly as XLA would, and put back on the
 # device, instead of an eager XLA program for every leaf and pool size (a cold Scene III solve
 # at population 16 compiled 315 programs with them, 206 without; as many cache entries).
@@ -85,30 +85,30 @@ def one_row(chrom: chrom_lib.Chromosome) -> chrom_lib.Chromosome:
     return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[None], chrom))
 
 
-def polish_steps(s: Settings) -> int:
-    """POLISH_STEPS, or POLISH_SHORT_STEPS when the GA runs fewer generations than that: a
-    short search gets a short polish (a quick look at 10 generations should not wait for 300
+def pool_refine_steps(s: Settings) -> int:
+    """REFINE_STEPS, or REFINE_SHORT_STEPS when the GA runs fewer generations than that: a
+    short search gets a short refinement (a quick look at 10 generations should not wait for 300
     steps of 16 refinements). Two lengths, so two compiled programs at most per scene."""
-    return POLISH_STEPS if s.generations >= POLISH_STEPS else POLISH_SHORT_STEPS
+    return REFINE_STEPS if s.generations >= REFINE_STEPS else REFINE_SHORT_STEPS
 
 
-def polish_config(config: GAConfig, steps: int = POLISH_STEPS):
-    """The refinement `polish` runs: the memetic one's (encoding, motion samples, price) with
-    `steps` Adam steps at POLISH_LEARNING_RATE."""
-    return memetic.refine_config(config)._replace(steps=steps, learning_rate=POLISH_LEARNING_RATE)
+def pool_refine_config(config: GAConfig, steps: int = REFINE_STEPS):
+    """The refinement `refine_pool` runs: the memetic one's (encoding, motion samples, price) with
+    `steps` Adam steps at REFINE_LEARNING_RATE."""
+    return memetic.refine_config(config)._replace(steps=steps, learning_rate=REFINE_LEARNING_RATE)
 
 
-def polish(
-    problem, config: GAConfig, pool: chrom_lib.Chromosome, k: int, steps: int = POLISH_STEPS
+def refine_pool(
+    problem, config: GAConfig, pool: chrom_lib.Chromosome, k: int, steps: int = REFINE_STEPS
 ):
     """`pool` followed by k of its candidates refined by gradient for their tours
     (gradient.refine: `steps` Adam steps on the smooth surrogate of the search energy,
     tips kept on their points, the best iterate by the true search energy). The k are the
     fastest distinct ones (eq. 7 cycle time) among those the search finds collision-free
-    (violation <= POLISH_VIOLATION), then the fastest of the rest: the choice is by cycle time,
-    and E can rank a slower plan first (see `choose`). `choose` then checks the polished ones
-    exactly like any other candidate, so a polished plan that collides is never returned.
-    Refined POLISH_BATCH at a time, vmapped (one compiled program whatever k; fewer distinct
+    (violation <= REFINE_VIOLATION), then the fastest of the rest: the choice is by cycle time,
+    and E can rank a slower plan first (see `choose`). `choose` then checks the refined ones
+    exactly like any other candidate, so a refined plan that collides is never returned.
+    Refined REFINE_BATCH at a time, vmapped (one compiled program whatever k; fewer distinct
     candidates than k repeat)."""
     from jaxbump.evolution.gradient import refine
 
@@ -116,22 +116,22 @@ def polish(
     ok = np.isfinite(energies) & np.isfinite(times)
     if not ok.any():
         return pool
-    order = np.lexsort((times, violations > POLISH_VIOLATION))
+    order = np.lexsort((times, violations > REFINE_VIOLATION))
     order = order[ok[order]]
     order = order[distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
-    batches = -(-k // POLISH_BATCH)
-    chosen = np.resize(order[:k], batches * POLISH_BATCH)
-    rconfig = polish_config(config, steps)
+    batches = -(-k // REFINE_BATCH)
+    chosen = np.resize(order[:k], batches * REFINE_BATCH)
+    rconfig = pool_refine_config(config, steps)
     refined = [
         refine(problem, rows(pool, part), rconfig).chromosome for part in np.split(chosen, batches)
     ]
     return rows(joined(pool, *refined), slice(0, pool.tour.shape[0] + k))
 
 
-def polished_best(problem, config: GAConfig, top: chrom_lib.Chromosome, k: int, steps: int):
-    """(top and k polished candidates, the best of them in the search's order): a run's
-    candidates polished before the cluster seed re-plans its best (`polish`)."""
-    pool = polish(problem, config, top, k, steps)
+def refined_best(problem, config: GAConfig, top: chrom_lib.Chromosome, k: int, steps: int):
+    """(top and k refined candidates, the best of them in the search's order): a run's
+    candidates refined before the cluster seed re-plans its best (`refine_pool`)."""
+    pool = refine_pool(problem, config, top, k, steps)
     return pool, search_best(problem, config, pool)
 
 
@@ -152,7 +152,7 @@ _terms_batch = jax.jit(jax.vmap(terms_and_time, in_axes=(None, 0, None)), static
 
 
 # Candidates evaluated per call of `pool_terms`' one compiled program: pools of every size (a
-# run's 32, 48 with its polished ones, all runs' at the end) share it.
+# run's 32, 48 with its refined ones, all runs' at the end) share it.
 TERMS_BATCH = 16
 
 
@@ -210,7 +210,7 @@ def cluster_seeding(s: Settings, tour) -> bool:
 # How many of the cluster DP's cheapest cycles (each through a different candidate at tour
 # position 0, `cluster.seed_plans`) seed the next run, beside the run's best moved onto the tour
 # (at most population - 1). The DP costs its legs with sampled detours, so its cheapest cycle
-# is not always the basin that ends fastest once the GA and the polish have worked on it: the
+# is not always the basin that ends fastest once the GA and the refinement have worked on it: the
 # next run compares eight. Measured with FINAL_DP_PLANS = 8 (session 13, README): Scene II
 # seeds 0-9 median / worst 4.325 / 4.763 -> 4.015 / 4.365 s.
 SEED_PLANS = 8
@@ -225,8 +225,8 @@ def with_cluster_seed(key, problem, config: GAConfig, state, s: Settings, top: i
     whose cheapest plan the DP costs least is the tour. Seeds: the DP's `top` cheapest cycles
     there (each through another candidate at tour position 0: other basins for the next run to
     compare, not only the one the DP's sampled legs cost least), the best individual itself
-    moved onto the tour and, with SEED_FOLD_PLANS, the polished fold plans (`fold_plans`: one
-    posture family each, for the run to finish what the polish starts), as many as the
+    moved onto the tour and, with SEED_FOLD_PLANS, the refined fold plans (`fold_plans`: one
+    posture family each, for the run to finish what the refinement starts), as many as the
     population has room for."""
     key_screen, key_plan = jax.random.split(key)
     tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best)
@@ -255,10 +255,10 @@ def with_cluster_seed(key, problem, config: GAConfig, state, s: Settings, top: i
     return seeds, tour
 
 
-# Before the final polish of a solve whose runs were cluster-seeded (runs >= 2, the tour not
+# Before the final refinement of a solve whose runs were cluster-seeded (runs >= 2, the tour not
 # fixed): rounds of the same DP on the best candidate's tour (`cluster.seed_plans`, [ga]
 # cluster_seed candidates per task; the seeds' compiled program), its FINAL_DP_PLANS cheapest
-# cycles each polished and joined to the candidates (0: none). Round i > 0 starts from the best
+# cycles each refined and joined to the candidates (0: none). Round i > 0 starts from the best
 # so far (the search's order) with new coherent candidates and detours, a basin hop that keeps
 # what it finds; up to FINAL_DP_ROUNDS rounds, stopping after FINAL_DP_PATIENCE in a row that
 # find nothing better (E lower by FINAL_DP_GAIN of itself, or feasible where the best was not).
@@ -273,25 +273,25 @@ FINAL_DP_ROUNDS = 1
 FINAL_DP_PATIENCE = 2
 FINAL_DP_GAIN = 5e-3
 # With the first round, the DP's cheapest cycle in every fold signature (`cluster.fold_plans`:
-# one posture family each, 2^(n - 1)), polished and joined: the other basins on the same tour,
+# one posture family each, 2^(n - 1)), refined and joined: the other basins on the same tour,
 # which the DP's cheapest cycles overall never reach. Measured in the solve, seeds 0-9 (README,
 # sessions 14-15): Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
 # 5.568 / 6.125 -> 5.535 / 5.869 s, none of the 20 worse by more than 0.02%; +10-20 s a solve.
 FINAL_FOLD_PLANS = True
-# Fold plans from this many keys (other coherent candidates and detours each): what the polish
+# Fold plans from this many keys (other coherent candidates and detours each): what the refinement
 # makes of a family's plan depends on them. Offline on session 15's Scene II pools (README
 # "Session 15"), two keys: worst seed 4.363 -> 4.144 s, median unchanged, +15-25 s a solve.
 FINAL_FOLD_KEYS = 1
-# The same fold plans, polished, seed every cluster-seeded run after the first too
-# (`with_cluster_seed`), so that the run's generations finish the posture families the polish
-# starts, instead of only the final polish.
+# The same fold plans, refined, seed every cluster-seeded run after the first too
+# (`with_cluster_seed`), so that the run's generations finish the posture families the refinement
+# starts, instead of only the final refinement.
 SEED_FOLD_PLANS = False
 
 
 def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s: Settings):
     """`pool` followed by each round's 2 FINAL_DP_PLANS rows (the DP's plans, then the same
-    plans polished, `polish`): basins that no run's population settled in, compared after the
-    same polish as the GA's own. Round i re-plans the best candidate so far."""
+    plans refined, `refine_pool`): basins that no run's population settled in, compared after the
+    same refinement as the GA's own. Round i re-plans the best candidate so far."""
     best = search_best(problem, config, pool)
     idle = 0
     for i in range(FINAL_DP_ROUNDS):
@@ -304,8 +304,8 @@ def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s:
             cluster.SCREEN_DETOURS,
             FINAL_DP_PLANS,
         )
-        polished = polish(problem, config, plans, FINAL_DP_PLANS, polish_steps(s))
-        pool = joined(pool, polished)
+        refined = refine_pool(problem, config, plans, FINAL_DP_PLANS, pool_refine_steps(s))
+        pool = joined(pool, refined)
         if i == 0 and FINAL_FOLD_PLANS:
             key_fold = jax.random.fold_in(key, 99)
             for j in range(FINAL_FOLD_KEYS):  # j = 0: session 15's plans
@@ -313,7 +313,7 @@ def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s:
                 pool = with_fold_plans(key_j, problem, config, pool, best, s)
         if i + 1 == FINAL_DP_ROUNDS:
             break  # no round after this one: nothing to compare for
-        stack = joined(one_row(best), polished)
+        stack = joined(one_row(best), refined)
         energies, violations = (np.asarray(x) for x in pool_terms(problem, stack, config)[:2])
         first = int(np.argmin(np.asarray(constraint.order_key(energies, violations, config))))
         cleared = violations[first] <= constraint.FEASIBLE_VIOLATION < violations[0]
@@ -327,18 +327,18 @@ def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s:
 
 def with_fold_plans(key, problem, config: GAConfig, pool, best, s: Settings):
     """`pool` followed by `fold_plans`' plans for `best`'s tour, then the same plans
-    polished."""
+    refined."""
     folds = fold_plans(key, problem, config, best, s, FOLD_PLANS_MAX)
     return pool if folds is None else joined(pool, *folds)
 
 
-# At most this many fold plans (the DP's cheapest) are polished: all 2^(n - 1) signatures up
+# At most this many fold plans (the DP's cheapest) are refined: all 2^(n - 1) signatures up
 # to n = 4 joints, the cheapest 8 for longer arms.
 FOLD_PLANS_MAX = 8
 
 
 def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
-    """(plans, the same plans polished) or None: `cluster.fold_plans` for `best`'s tour, the
+    """(plans, the same plans refined) or None: `cluster.fold_plans` for `best`'s tour, the
     cheapest cycle in each fold signature that has a candidate at every position, the `limit`
     cheapest of them (by the DP's cost)."""
     plans, costs = cluster.fold_plans_jit(
@@ -351,5 +351,5 @@ def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
         return None
     plans = rows(plans, np.sort(found))  # signature order, as before
     k = int(found.size)
-    polished = polish(problem, config, plans, k, polish_steps(s))
-    return plans, rows(polished, np.arange(k, 2 * k))
+    refined = refine_pool(problem, config, plans, k, pool_refine_steps(s))
+    return plans, rows(refined, np.arange(k, 2 * k))

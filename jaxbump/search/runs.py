@@ -51,7 +51,7 @@ class Job(NamedTuple):
 
 class Runs(NamedTuple):
     """What the runs leave: the key after them, every run's candidates (NUM_CANDIDATES each,
-    polished ones with them), the history in parts, and the generations run."""
+    refined ones with them), the history in parts, and the generations run."""
 
     key: jax.Array
     candidates: list[Chromosome]
@@ -222,10 +222,10 @@ def run_all(
     def after_run(run, key, state) -> Start:
         if cand.cluster_seeding(s, tour):
             key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
-            if s.polish and cand.POLISH_BETWEEN_RUNS:
-                k = min(s.polish, cand.POLISH_BETWEEN_RUNS_K)
-                candidates[-1], best = cand.polished_best(
-                    problem, config, candidates[-1], k, cand.polish_steps(s)
+            if s.refine_pool and cand.REFINE_BETWEEN_RUNS:
+                k = min(s.refine_pool, cand.REFINE_BETWEEN_RUNS_K)
+                candidates[-1], best = cand.refined_best(
+                    problem, config, candidates[-1], k, cand.pool_refine_steps(s)
                 )
                 state = state._replace(best=best)
             seeds, seed_tour = cand.with_cluster_seed(

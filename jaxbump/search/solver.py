@@ -1,6 +1,6 @@
 """`solve`: a scene to a verified Result, read top to bottom: settings (settings.py), the
 successive GA runs (runs.py), the candidates (candidates.py: every run's best, the cluster DP's
-and fold plans, the polish), the choice (candidates.choose, by the exact checker; one retry run
+and fold plans, the refinement), the choice (candidates.choose, by the exact checker; one retry run
 with denser motion samples when every candidate collides), the result (eq. 5-9 terms and the
 exact check), refined by gradient for the ga+refine variant.
 """
@@ -39,7 +39,7 @@ RETRY_MOTION_FACTOR = 2
 MAX_MOTION_SAMPLES = 64
 
 # Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
-# per-call budget; the final polish of one chromosome can afford many more).
+# per-call budget; the final refinement of one chromosome can afford many more).
 FINAL_REFINE_STEPS = 300
 
 
@@ -128,13 +128,13 @@ def _tour_ids(scene: Scene, tour):
 
 def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
     """Every run's candidates, the DP's and fold plans for the best (cluster-seeded runs), the
-    fastest polished."""
+    fastest refined."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
-    if s.polish and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
+    if s.refine_pool and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
-    if s.polish:
-        pool = cand.polish(problem, config, pool, s.polish, cand.polish_steps(s))
+    if s.refine_pool:
+        pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.pool_refine_steps(s))
     return pool
 
 

@@ -281,10 +281,13 @@ def _sweep(args) -> int:
     if args.batch is not None:
         spec = spec._replace(batch=args.batch)
     failures = []
-    if args.cluster:
-        from jaxbump.tools.dask_sweep import FAILED_FILE, cluster_sweep
+    if args.cluster and not args.dask:
+        print("jaxbump: --cluster is deprecated, use --dask", file=sys.stderr)
+        args.dask = args.cluster
+    if args.dask:
+        from jaxbump.tools.dask_sweep import FAILED_FILE, sweep_on_dask
 
-        rows, failures = cluster_sweep(spec, args.out, args.cluster, progress=not args.quiet)
+        rows, failures = sweep_on_dask(spec, args.out, args.dask, progress=not args.quiet)
     else:
         rows = sweep(spec, args.out, progress=not args.quiet)
     head = ("scene", "pc", "pm", "sigma", "feasible", "median tc", "best tc")
@@ -455,11 +458,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
-        "--cluster",
+        "--dask",
         metavar="ADDRESS",
         help="run the batches on Dask: local:K (K local worker processes) or a scheduler "
-        "address tcp://HOST:PORT (extra `cluster`)",
+        "address tcp://HOST:PORT (extra `dask`)",
     )
+    p.add_argument("--cluster", metavar="ADDRESS", help="deprecated name of --dask")
     p.add_argument(
         "--batch",
         type=int,

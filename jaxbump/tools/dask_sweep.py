@@ -1,8 +1,8 @@
-"""`jaxbump sweep SPEC --out DIR --cluster ADDRESS`: a sweep's batches as tasks on Dask.
+"""`jaxbump sweep SPEC --out DIR --dask ADDRESS`: a sweep's batches as tasks on Dask.
 
 A sweep (jaxbump/tools/sweep.py) is embarrassingly parallel at the level of its batches: each batch
 is one compiled program over its runs, and its rows depend on nothing but the spec and the
-batch. So a cluster sweep sends each batch to a Dask distributed worker as one task
+batch. So a Dask sweep sends each batch to a Dask distributed worker as one task
 (`sweep.run_rows`: compile, run, check every candidate exactly) and the client writes DIR
 exactly as a local sweep does: the same runs/NNNN.json, sweep.csv and sweep.png, the same rows
 run for run (only `wall_time_s` differs; a worker compiles the same program a local sweep
@@ -18,7 +18,7 @@ scheduler's `distributed.scheduler.allowed-failures`), and a task that raises is
 - ``local:K`` starts a local cluster of K worker processes (one thread each) on loopback, with
   a worker death allowed once per batch, and closes it at the end.
 - anything else is a scheduler address (``tcp://host:8786``); its workers need jaxbump
-  installed (``pip install "jaxbump[cluster]"``), of the same version. Its own
+  installed (``pip install "jaxbump[dask]"``), of the same version. Its own
   `allowed-failures` setting applies (Dask's default: 3).
 
 A batch whose worker dies is retried elsewhere; one that raises is retried once; one that fails
@@ -56,7 +56,7 @@ def _dask():
         from dask import distributed
     except ImportError:
         raise SweepError(
-            "--cluster needs Dask distributed: pip install 'jaxbump[cluster]'"
+            "--dask needs Dask distributed: pip install 'jaxbump[dask]'"
         ) from None
     return dask, distributed
 
@@ -68,7 +68,7 @@ def connect(address: str, timeout: str = "10s"):
     if address.startswith("local:"):
         text = address.removeprefix("local:")
         if not text.isdigit() or int(text) < 1:
-            raise SweepError(f"--cluster {address}: expected local:K with K >= 1 workers")
+            raise SweepError(f"--dask {address}: expected local:K with K >= 1 workers")
         with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
             cluster = distributed.LocalCluster(
                 n_workers=int(text),
@@ -82,7 +82,7 @@ def connect(address: str, timeout: str = "10s"):
     try:
         return distributed.Client(address, timeout=timeout), None
     except (OSError, TimeoutError, ValueError) as err:
-        raise SweepError(f"--cluster {address}: cannot reach the scheduler: {err}") from None
+        raise SweepError(f"--dask {address}: cannot reach the scheduler: {err}") from None
 
 
 def run_task(number: int, runs, spec: SweepSpec, chunk: int, use_cache: bool):
@@ -97,7 +97,7 @@ def _one_line(err: BaseException) -> str:
     return f"{type(err).__name__}: {text}"[:300]
 
 
-def cluster_sweep(
+def sweep_on_dask(
     spec: SweepSpec, out, cluster, *, progress: bool = False, chunk: int = 25
 ) -> tuple[list[dict], list[BatchFailure]]:
     """Run a sweep's batches on a Dask cluster (an address, see `connect`, or a Client) and

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -201,10 +202,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
     },
     "ga": {
         "population": (integer(2, 10_000_000), 300),
-        "generations": (
-            integer(1, 10_000_000),
-            None,
-        ),  # the preset's (jaxbump.evolution.settings.PRESETS)
+        "generations": (integer(1, 10_000_000), None),  # the preset's (settings.PRESETS)
         "stall_generations": (integer(1, 10_000_000), 100),
         "crossover_rate": (number(0.0, 1.0), 0.75),
         "mutation_rate": (number(0.0, 1.0), 0.035),
@@ -226,7 +224,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "violation_price": (number(0.0, 1e9), None),
         "euclidean_start": (boolean, None),
         "cluster_seed": (integer(0, 4096), None),
-        "polish": (integer(0, 4096), None),
+        "refine_pool": (integer(0, 4096), None),
         # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),
@@ -245,7 +243,8 @@ class Scene:
 
     Arrays: `origin` (2,), `base` (2,), `link_lengths` (n,), `joint_velocity` (n,) rad/s,
     `joint_limits` (n, 2) rad, `tasks` (M, 2), each of `obstacles` (k_i, 2).
-    `ga` holds the [ga] table as given, with None where a preset decides (see jaxbump.evolution.ga).
+    `ga` holds the [ga] table as given, with None where a preset decides
+    (`jaxbump.evolution.settings`).
     """
 
     name: str
@@ -311,19 +310,45 @@ class Scene:
 GA_FIELDS = tuple(_SCHEMA["ga"])
 GA_KEYS = frozenset(GA_FIELDS)
 
+# Keys renamed in a section: old -> new. The old name is still read, with a FutureWarning, for
+# one version (CHANGELOG.md says which).
+RENAMED_KEYS = {"ga": {"polish": "refine_pool"}}
+
+
+def _renamed(table: dict, section: str, source: str, label: str) -> dict:
+    """The table with renamed keys under their new names (a FutureWarning for each)."""
+    renames = RENAMED_KEYS.get(section, {})
+    out = {}
+    for key, value in table.items():
+        if key in renames:
+            new = renames[key]
+            if new in table:
+                raise SceneError(f"{source}: {label}{key}: renamed to {new!r}, which is set too")
+            warnings.warn(
+                f"{source}: {label}{key}: renamed to {label}{new}; the old name is deprecated",
+                FutureWarning,
+                stacklevel=4,
+            )
+            key = new
+        out[key] = value
+    return out
+
+
+def _unknown(key: str, known, source: str, label: str) -> SceneError:
+    hint = _closest(key, known)
+    return SceneError(
+        f"{source}: {label}{key}: unknown key" + (f" (did you mean {hint!r}?)" if hint else "")
+    )
+
 
 def check_ga_table(table: dict, source: str, label: str = "ga.") -> dict:
     """Validate the keys given in a [ga]-like table (a sweep's overrides) by the scene schema;
     returns them normalized, without defaults. Raises SceneError."""
     schema = _SCHEMA["ga"]
     out = {}
-    for key, value in table.items():
+    for key, value in _renamed(table, "ga", source, label).items():
         if key not in schema:
-            hint = _closest(key, schema)
-            raise SceneError(
-                f"{source}: {label}{key}: unknown key"
-                + (f" (did you mean {hint!r}?)" if hint else "")
-            )
+            raise _unknown(key, schema, source, label)
 
         def fail(msg, key=key):
             raise SceneError(f"{source}: {label}{key}: {msg}")
@@ -357,32 +382,38 @@ def parse_scene(data: bytes | str, source: str = "<string>") -> Scene:
     return _build(doc, source)
 
 
-def _build(doc: dict, source: str) -> Scene:
+def _failer(source: str):
+    """key -> fail(msg), which raises `SceneError("source: key: msg")`."""
+
     def failer(key):
         def fail(msg):
             raise SceneError(f"{source}: {key}: {msg}")
 
         return fail
 
-    def read_table(table: dict, section: str, label: str) -> dict:
-        schema = _SCHEMA[section]
-        for key in table:
-            if key not in schema:
-                hint = _closest(key, schema)
-                raise SceneError(
-                    f"{source}: {label}{key}: unknown key"
-                    + (f" (did you mean {hint!r}?)" if hint else "")
-                )
-        out = {}
-        for key, (check, default) in schema.items():
-            if key in table:
-                out[key] = check(table[key], failer(label + key))
-            elif default is REQUIRED:
-                raise SceneError(f"{source}: {label}{key}: missing required key")
-            else:
-                out[key] = default
-        return out
+    return failer
 
+
+def _read_table(table: dict, section: str, source: str, label: str) -> dict:
+    """Every key of `section`'s schema: checked where given, its default where not."""
+    schema = _SCHEMA[section]
+    table = _renamed(table, section, source, label)
+    for key in table:
+        if key not in schema:
+            raise _unknown(key, schema, source, label)
+    out = {}
+    for key, (check, default) in schema.items():
+        if key in table:
+            out[key] = check(table[key], _failer(source)(label + key))
+        elif default is REQUIRED:
+            raise SceneError(f"{source}: {label}{key}: missing required key")
+        else:
+            out[key] = default
+    return out
+
+
+def _sections(doc: dict, source: str) -> tuple[dict, dict]:
+    """(the top-level keys, read; section name -> its raw table or list of tables)."""
     top_keys = {k: v for k, v in doc.items() if k not in _SCHEMA or k == ""}
     sections = {}
     for key, value in doc.items():
@@ -395,40 +426,24 @@ def _build(doc: dict, source: str) -> Scene:
             sections[key] = value
     for key in top_keys:
         if key not in _SCHEMA[""]:
-            hint = _closest(key, {**_SCHEMA[""], **{s: 0 for s in _SCHEMA if s}})
-            raise SceneError(
-                f"{source}: {key}: unknown key" + (f" (did you mean {hint!r}?)" if hint else "")
-            )
-    top = read_table(top_keys, "", "")
+            raise _unknown(key, {**_SCHEMA[""], **{s: 0 for s in _SCHEMA if s}}, source, "")
     for section in ("workspace", "robot"):
         if section not in sections:
             raise SceneError(f"{source}: {section}: missing required table [{section}]")
-    ws = read_table(sections["workspace"], "workspace", "workspace.")
-    robot = read_table(sections["robot"], "robot", "robot.")
-    obstacles = [
-        read_table(t, "obstacle", f"obstacle[{i}].")["polygon"]
-        for i, t in enumerate(sections.get("obstacle", []))
-    ]
-    tasks = [
-        read_table(t, "task", f"task[{i}].")["point"]
-        for i, t in enumerate(sections.get("task", []))
-    ]
-    if len(tasks) < 2:
-        raise SceneError(
-            f"{source}: task: at least two [[task]] tables are needed, got {len(tasks)}"
-        )
-    opt = {s: read_table(sections.get(s, {}), s, f"{s}.") for s in _OPTIONAL_SECTIONS}
+    return _read_table(top_keys, "", source, ""), sections
 
-    n = len(robot["link_lengths"])
-    velocity = _per_joint(robot["joint_velocity"], n, failer("robot.joint_velocity"))
-    limits = robot["joint_limits"]
+
+def _joint_limits(limits, n: int, fail) -> np.ndarray:
+    """(n, 2) radians from one [lo, hi] pair or n of them."""
     limits = np.asarray(limits, float)
     if limits.ndim == 1:
-        limits = np.tile(limits, (n, 1))
-    elif len(limits) != n:
-        failer("robot.joint_limits")(f"expected 1 or {n} [lo, hi] pairs, got {len(limits)}")
+        return np.tile(limits, (n, 1))
+    if len(limits) != n:
+        fail(f"expected 1 or {n} [lo, hi] pairs, got {len(limits)}")
+    return limits
 
-    surface, objective = opt["surface"], opt["objective"]
+
+def _check_surface_and_weights(surface: dict, objective: dict, failer) -> None:
     weights = np.array(objective["weights"])
     if abs(float(np.sum(weights)) - 1.0) > 1e-6:
         failer("objective.weights")(f"must sum to 1, got {float(np.sum(weights)):.6g}")
@@ -438,6 +453,28 @@ def _build(doc: dict, source: str) -> Scene:
             f"must be at least degree + 1 = {max(degree) + 1}, got {surface['grid']}"
         )
 
+
+def _build(doc: dict, source: str) -> Scene:
+    failer = _failer(source)
+    top, sections = _sections(doc, source)
+    ws = _read_table(sections["workspace"], "workspace", source, "workspace.")
+    robot = _read_table(sections["robot"], "robot", source, "robot.")
+    obstacles = [
+        _read_table(t, "obstacle", source, f"obstacle[{i}].")["polygon"]
+        for i, t in enumerate(sections.get("obstacle", []))
+    ]
+    tasks = [
+        _read_table(t, "task", source, f"task[{i}].")["point"]
+        for i, t in enumerate(sections.get("task", []))
+    ]
+    if len(tasks) < 2:
+        raise SceneError(
+            f"{source}: task: at least two [[task]] tables are needed, got {len(tasks)}"
+        )
+    opt = {s: _read_table(sections.get(s, {}), s, source, f"{s}.") for s in _OPTIONAL_SECTIONS}
+    n = len(robot["link_lengths"])
+    surface, objective = opt["surface"], opt["objective"]
+    _check_surface_and_weights(surface, objective, failer)
     scene = Scene(
         name=top["name"],
         source=source,
@@ -445,17 +482,17 @@ def _build(doc: dict, source: str) -> Scene:
         size=ws["size"],
         base=np.array(robot["base"]),
         link_lengths=np.array(robot["link_lengths"]),
-        joint_velocity=velocity,
-        joint_limits=limits,
+        joint_velocity=_per_joint(robot["joint_velocity"], n, failer("robot.joint_velocity")),
+        joint_limits=_joint_limits(robot["joint_limits"], n, failer("robot.joint_limits")),
         continuous=robot["continuous"],
         link_width=robot["link_width"],
         obstacles=tuple(obstacles),
         tasks=np.array(tasks, float),
         grid=surface["grid"],
-        degree=degree,
+        degree=tuple(surface["degree"]),
         obstacle_height=surface["obstacle_height"],
         rasterization=surface["rasterization"],
-        weights=weights,
+        weights=np.array(objective["weights"]),
         intermediate=objective["intermediate"],
         link_samples=objective["link_samples"],
         ga=dict(opt["ga"]),
