@@ -11,13 +11,12 @@ offsets have standard deviations 0.15, 0.5, 1.0 and 2.0 rad in turn (detour 0 th
 `cluster.VIOLATION_PRICE` times each `--price-scale`. Each plan is checked by the exact checker;
 the line says its eq. 6 cycle time, whether it is collision-free and its minimum clearance.
 
-Session 7 used it on Scene I, whose best known value was quoted as 12.244 s (issue 16, "a
-decoupled planner ... checked collision-free"). With the search's price (scale 1), seeds 0-1 of
-these defaults give 13.336 and 13.352 s, collision-free with clearance 0.45 (16 detours of 0.15
-rad only: 13.31-13.35, the same); with the price cut to 1 s per unit of Flat (scale 1e-5) they
-give 7.57 and 6.89 s (16 small detours: 11.92-12.23), and every such plan collides (clearance
--0.89). A plan near 12.2 s exists only through the obstacle, so the verified best known is the
-best collision-free plan any run found (benchmarks/quality_best_known.json).
+On Scene I, with the search's price (scale 1), seeds 0-1 of these defaults give 13.336 and
+13.352 s, collision-free with clearance 0.45 (16 detours of 0.15 rad only: 13.31-13.35, the
+same); with the price cut to 1 s per unit of Flat (scale 1e-5) they give 7.57 and 6.89 s, and
+every such plan collides (clearance -0.89). These detours stay near the straight joint-space
+line, so this is not a floor: Scene I has collision-free plans below 13.3 s whose intermediate
+configurations swing far from that line, out of the reach of these detours.
 """
 
 from __future__ import annotations

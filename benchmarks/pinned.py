@@ -13,9 +13,8 @@ still run); without it, the scenes' own defaults (`jaxbump solve`), about 1-2 mi
 2 cores.
 
 tests/test_pinned.py checks tests/data/pinned_small.json (--small, seeds 0-2) with `check`;
-benchmarks/pinned_default.json holds the default settings' documents, seeds 0-2 (written at
-555af09; their cycle times and generations equal those of the quality benchmark's paper set at
-fcb7593, before the restructuring of issue 19): `python benchmarks/pinned.py --check
+benchmarks/pinned_default.json holds the default settings' documents, seeds 0-2: `python
+benchmarks/pinned.py --check
 benchmarks/pinned_default.json` takes about 10-15 min on 2 cores.
 """
 

@@ -54,7 +54,7 @@ SCENES = {
     "clutter": [
         (201, dict(num_joints=3, num_tasks=6, num_obstacles=4)),
         (203, dict(num_joints=4, num_tasks=6, num_obstacles=4)),
-        # session 11 (issue 16): 4-5 joints, 7-10 task points (above 7 the seed screens 2-opt
+        # 4-5 joints, 7-10 task points (above 7 the seed screens 2-opt
         # and or-opt neighbours, not every tour), capsule links on the 5-joint arm
         (205, dict(num_joints=5, num_tasks=7, num_obstacles=4, link_width=0.3)),
         (206, dict(num_joints=4, num_tasks=10, num_obstacles=4)),
@@ -66,7 +66,7 @@ SCENES = {
     # quality"): two long runs (population 1000, ga+refine) ended at 34.1 and 34.5 s, colliding.
     "hard": [
         (202, dict(num_joints=4, num_tasks=7, num_obstacles=5)),
-        # session 11: every default plan collided (seeds 0-2: 56-70 s, 136-205 s a solve);
+        # every default plan collides (seeds 0-2: 56-70 s, 136-205 s a solve);
         # whether a collision-free cycle exists is not known (a 3-link arm among 5 obstacles:
         # each task point has a free configuration, but the free space may be in pieces)
         (204, dict(num_joints=3, num_tasks=8, num_obstacles=5)),

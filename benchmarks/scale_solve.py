@@ -1,4 +1,4 @@
-"""Issue 18's scale figures: whole default solves as M (task points) and n (joints) grow.
+"""Scale figures: whole default solves as M (task points) and n (joints) grow.
 
     python benchmarks/scale_solve.py [--grid 4x7,5x10,6x10,5x15,6x15] [--seed 0]
                                      [--out docs/scale]

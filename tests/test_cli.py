@@ -84,7 +84,7 @@ def test_every_subcommand_has_help(capsys):
 
 
 def test_bench_json(configs, capsys):
-    """`jaxbump bench --json`: the issue's fields, on the last line, with sane values (the
+    """`jaxbump bench --json`: its documented fields, on the last line, with sane values (the
     figures themselves are benchmark output, never checked against a speed). A population of
     16 and blocks of 25 generations: the compiled init and chunk of the pinned test's solve."""
     small = ["--population", "16", "--generations", "25", "--repeats", "1"]

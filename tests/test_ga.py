@@ -8,6 +8,7 @@ from jaxbump import load_scene, solve
 from jaxbump.evolution import ga, memory
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model.checker import verify
+from jaxbump.search import pool
 from jaxbump.world.problem import make_problem
 
 
@@ -119,7 +120,7 @@ def test_seeding_puts_seeds_first(scene1):
     state, _ = ga.run(
         jax.random.key(2), problem, params, config, generations=5, stall_generations=100
     )
-    seeds = ga.top_individuals(state, 4)
+    seeds = pool.top_individuals(state, 4)
     np.testing.assert_array_equal(np.asarray(seeds.tour[0]), np.asarray(state.best.tour))
     new = ga.init_jit(jax.random.key(3), problem, config, seeds)
     np.testing.assert_array_equal(np.asarray(new.population.task[:4]), np.asarray(seeds.task))

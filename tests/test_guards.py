@@ -1,5 +1,5 @@
 """A solve whose objective turns NaN or infinite stops with one line naming the term and
-writes nothing (issue 9). The NaN is injected into one term of eq. 9 at trace time; the
+writes nothing. The NaN is injected into one term of eq. 9 at trace time; the
 population sizes are unique to this file so that no program compiled elsewhere is reused, and
 the search is the paper's (preset "paper": no motion samples, 2-opt, repair or elitism) to keep
 the compiles short."""

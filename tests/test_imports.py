@@ -144,3 +144,15 @@ def test_the_module_map_names_every_module_in_its_layer():
     modules = {m for m in module_names() if "." in m and not m.endswith("__init__")}
     assert modules <= documented, f"not in docs/architecture.md: {sorted(modules - documented)}"
     assert documented <= modules, f"not modules: {sorted(documented - modules)}"
+
+
+def test_no_library_function_is_longer_than_80_lines():
+    """A function a reader takes in at once: longer ones are split where a part has a name."""
+    long = []
+    for name, path in module_names().items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > 80:
+                    long.append(f"{name}.{node.name}: {lines} lines")
+    assert long == [], long

@@ -185,8 +185,8 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
         assert sorted(result.tour) == [1, 2, 3]
     # one device, same seed and settings: the same run (threefry draws do not depend on the
     # sharding, and every individual is evaluated by the same code) up to the order of float
-    # reductions, which the final refinement's Adam steps amplify: 4e-6 relative on an AMD EPYC
-    # host (session 13), below 1e-6 on session 12's
+    # reductions, which the final refinement's Adam steps amplify: up to 4e-6 relative on
+    # an AMD EPYC host
     # (a GA and refinement of the pinned test's shapes: their compiled programs come from the cache)
     one = solve(scene, population=16, generations=4, runs=1).result
     sharded = load_result(tmp_path / "global" / "result.json")

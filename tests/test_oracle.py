@@ -99,7 +99,7 @@ def test_oracle_refuses_what_it_cannot_solve(configs):
 @pytest.mark.parametrize("continuous", [False, True])
 def test_default_solver_finds_the_exact_optimum(continuous):
     """The default preset on a generated free-space scene (M = 6, unequal joint velocities):
-    cycle time within 0.1% of the enumerated optimum (issue 8's target)."""
+    cycle time within 0.1% of the enumerated optimum."""
     scene = generate.free_space(11, 6, continuous=continuous)
     best = oracle.two_link_optimum(scene)
     sol = solve(scene, seed=0, population=200, generations=150, stall_generations=40, runs=1)

@@ -156,7 +156,7 @@ rasterization = "{rasterization}"
 def test_cover_rasterization_never_misses_a_thin_wall(fraction):
     """Walls 0.05-0.3 of a grid cell thick at several angles: under "cover" the surface is
     above 0 at every point of the wall's centre line; under the paper's "inside" rule some such
-    walls leave it flat (the hole issue 18 reports)."""
+    walls leave it flat (a hole in the bump)."""
     cell = 20.0 / 63
     missed_inside = 0
     for angle in np.linspace(0.0, np.pi, 7, endpoint=False):

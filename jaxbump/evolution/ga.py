@@ -25,37 +25,19 @@ from jaxbump.evolution import islands, two_opt, variation
 from jaxbump.evolution.constraint import better, fitness_of, order_key
 from jaxbump.evolution.evaluation import population_terms
 from jaxbump.evolution.memetic import memetic
-from jaxbump.evolution.settings import ConfigError, GAConfig, GAParams, check_config, make_params
+
+# The configuration types, re-exported: `ga.GAConfig` and `ga.make_params` serve as well as
+# their home module's.
+from jaxbump.evolution.settings import ConfigError as ConfigError
+from jaxbump.evolution.settings import GAConfig as GAConfig
+from jaxbump.evolution.settings import GAParams as GAParams
+from jaxbump.evolution.settings import check_config as check_config
+from jaxbump.evolution.settings import make_params as make_params
 from jaxbump.evolution.sharding import shard
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
-from jaxbump.model.chromosome import Chromosome, as_rows, take
+from jaxbump.model.chromosome import Chromosome, take
 from jaxbump.world.problem import Problem
-
-# The GA's public names; its configuration types (settings.py) among them, so `ga.GAConfig`
-# and `ga.make_params` serve as well as their home module's.
-__all__ = [
-    "ConfigError",
-    "GAConfig",
-    "GAParams",
-    "GAState",
-    "Metrics",
-    "check_config",
-    "chunk_generations",
-    "drive",
-    "finished",
-    "init",
-    "init_inputs",
-    "init_jit",
-    "init_shapes",
-    "lower_init",
-    "make_params",
-    "run",
-    "run_chunk",
-    "step",
-    "top_individuals",
-    "top_individuals_jit",
-]
 
 
 class GAState(NamedTuple):
@@ -411,17 +393,3 @@ def drive(state, advance, done, on_chunk=None):
         if on_chunk is not None:
             on_chunk(state, metrics)
     return state, chunks
-
-
-def top_individuals(state: GAState, k: int) -> Chromosome:
-    """The best-ever individual followed by the k - 1 best of the final population (highest
-    fitness first: lowest E with "penalty", constraint domination with "deb")."""
-    order = jnp.argsort(-state.fitness, stable=True)[: max(k - 1, 0)]
-    rest = take(state.population, order)
-    best = as_rows(state.best)
-    return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)
-
-
-# top_individuals as one compiled program for the host loop (op by op it compiles some 20 small
-# programs for every new population shape).
-top_individuals_jit = jax.jit(top_individuals, static_argnums=1)

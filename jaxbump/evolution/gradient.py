@@ -68,7 +68,7 @@ class RefineConfig(NamedTuple):
                     the descent sees every part of every move; the true energy that picks the
                     best iterate keeps the search's fixed samples. Without it a descent towards
                     an obstacle can park a link between two fixed samples: refined Scene III
-                    plans (session 11) went 0.003-0.026 world units into an obstacle there,
+                    plans go 0.003-0.026 world units into an obstacle there,
                     seen only by the exact checker. Adam only: L-BFGS's curvature pairs and
                     line search need one loss across steps.
     """

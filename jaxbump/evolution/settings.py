@@ -193,7 +193,7 @@ PRESETS = {
         "refine_pool": 0,
     },
     "default": {
-        # Session 11: 300 against 500 per run, seeds 0-9 (README "Session 11"): Scene III
+        # 300 against 500 generations a run, seeds 0-9: Scene III
         # median 6.146 -> 6.030 s, wall 86-97 -> 64-78 s; Scene II median 4.262 -> 4.455 s
         # (worst 4.763 both), wall 41-81 -> 32-50 s. The refinement finishes what the GA leaves.
         "generations": 300,

@@ -201,14 +201,89 @@ def _read_meta(path: Path) -> dict:
     return meta
 
 
+class _Arrays:
+    """A checkpoint's arrays, read back with their shapes, dtypes and values checked; every
+    defect a CheckpointError naming the .npz file."""
+
+    def __init__(self, npz: Path, meta: dict):
+        self.npz = npz
+        try:
+            data = npz.read_bytes()
+        except OSError as err:
+            self.fail(f"cannot read its arrays: {err.strerror or err}")
+        if hashlib.sha256(data).hexdigest() != meta["npz_sha256"]:
+            self.fail("truncated or altered (its SHA-256 does not match the checkpoint's record)")
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as f:
+                self.arrays = {k: f[k] for k in f.files}
+        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as err:
+            self.fail(f"not a readable .npz ({' '.join(str(err).split())[:120]})")
+
+    def fail(self, msg):
+        raise CheckpointError(f"{self.npz}: {msg}")
+
+    def get(self, name, shape, dtype):
+        if name not in self.arrays:
+            self.fail(f"missing array {name!r}")
+        a = self.arrays[name]
+        if a.dtype != np.dtype(dtype) or (shape is not None and a.shape != tuple(shape)):
+            self.fail(f"{name}: expected {np.dtype(dtype)} {tuple(shape)}, got {a.dtype} {a.shape}")
+        return a
+
+    def leaf(self, name, like):
+        return jnp.asarray(self.get(name, like.shape, like.dtype))
+
+    def chromosome(self, prefix, like, leading=None) -> Chromosome:
+        parts = {}
+        for field in Chromosome._fields:
+            t = getattr(like, field)
+            shape = t.shape if leading is None else (leading,) + t.shape[1:]
+            a = self.get(f"{prefix}.{field}", shape, t.dtype)
+            if field == "tour" and a.size:
+                m = a.shape[-1]
+                if not np.all(np.sort(a.reshape(-1, m), axis=1) == np.arange(m)):
+                    self.fail(f"{prefix}.tour: not permutations of the task ids")
+            elif field != "tour" and not np.all(np.isfinite(a)):
+                self.fail(f"{prefix}.{field}: non-finite angles")
+            parts[field] = jnp.asarray(a)
+        return Chromosome(**parts)
+
+    def history(self) -> dict:
+        history = {}
+        for field in history_lib.FIELDS:
+            if f"history.{field}" not in self.arrays:
+                self.fail(f"missing array 'history.{field}'")
+            history[field] = self.arrays[f"history.{field}"]
+        sizes = {h.shape for h in history.values()}
+        if len(sizes) != 1 or len(next(iter(sizes))) != 1:
+            self.fail("history arrays must be 1-D and of one length")
+        return history
+
+
+def _state(arrays: _Arrays, template: GAState, state_key) -> GAState:
+    t = template
+    return GAState(
+        population=arrays.chromosome("state.population", t.population),
+        fitness=arrays.leaf("state.fitness", t.fitness),
+        energy=arrays.leaf("state.energy", t.energy),
+        violation=arrays.leaf("state.violation", t.violation),
+        best=arrays.chromosome("state.best", t.best),
+        best_energy=jnp.asarray(arrays.get("state.best_energy", (), t.best_energy.dtype)),
+        best_violation=jnp.asarray(arrays.get("state.best_violation", (), t.best_violation.dtype)),
+        generation=jnp.asarray(arrays.get("state.generation", (), np.int32)),
+        stall=jnp.asarray(arrays.get("state.stall", (), np.int32)),
+        key=state_key,
+    )
+
+
 def load(folder, *, problem, settings, template: GAState, tour=None) -> Checkpoint:
     """The newest checkpoint in `folder`, checked against this scene and settings and against
     `template` (a GAState of the right shapes, e.g. from jax.eval_shape of ga.init)."""
     path = latest(folder)
     meta = _read_meta(path)
 
-    def fail(msg, where=path):
-        raise CheckpointError(f"{where}: {msg}")
+    def fail(msg):
+        raise CheckpointError(f"{path}: {msg}")
 
     if meta["settings"] != dict(settings._asdict()):
         diff = [k for k in settings._fields if meta["settings"].get(k) != getattr(settings, k)]
@@ -217,82 +292,26 @@ def load(folder, *, problem, settings, template: GAState, tour=None) -> Checkpoi
         fail("made for another scene (the scene's fingerprint differs)")
     if meta["run"] >= settings.runs:
         fail(f"run {meta['run']} is beyond the {settings.runs} runs of the settings")
-    npz = path.with_name(meta["npz"])
-    try:
-        data = npz.read_bytes()
-    except OSError as err:
-        fail(f"cannot read its arrays: {err.strerror or err}", npz)
-    if hashlib.sha256(data).hexdigest() != meta["npz_sha256"]:
-        fail("truncated or altered (its SHA-256 does not match the checkpoint's record)", npz)
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as err:
-        fail(f"not a readable .npz ({' '.join(str(err).split())[:120]})", npz)
-
-    def get(name, shape, dtype):
-        if name not in arrays:
-            fail(f"missing array {name!r}", npz)
-        a = arrays[name]
-        if a.dtype != np.dtype(dtype) or (shape is not None and a.shape != tuple(shape)):
-            fail(f"{name}: expected {np.dtype(dtype)} {tuple(shape)}, got {a.dtype} {a.shape}", npz)
-        return a
-
-    def chromosome(prefix, like, leading=None):
-        parts = {}
-        for field in Chromosome._fields:
-            t = getattr(like, field)
-            shape = t.shape if leading is None else (leading,) + t.shape[1:]
-            a = get(f"{prefix}.{field}", shape, t.dtype)
-            if field == "tour" and a.size:
-                m = a.shape[-1]
-                if not np.all(np.sort(a.reshape(-1, m), axis=1) == np.arange(m)):
-                    fail(f"{prefix}.tour: not permutations of the task ids", npz)
-            elif field != "tour" and not np.all(np.isfinite(a)):
-                fail(f"{prefix}.{field}: non-finite angles", npz)
-            parts[field] = jnp.asarray(a)
-        return Chromosome(**parts)
-
-    t = template
+    arrays = _Arrays(path.with_name(meta["npz"]), meta)
     key_shape = jax.random.key_data(jax.random.key(0)).shape
     impl = meta["key_impl"]
     try:
         wrap = lambda a: jax.random.wrap_key_data(jnp.asarray(a), impl=impl)  # noqa: E731
-        state_key = wrap(get("state.key", key_shape, np.uint32))
-        key = wrap(get("key", key_shape, np.uint32))
+        state_key = wrap(arrays.get("state.key", key_shape, np.uint32))
+        key = wrap(arrays.get("key", key_shape, np.uint32))
     except (ValueError, TypeError, KeyError) as err:
         fail(f"key_impl {impl!r} is not usable ({' '.join(str(err).split())[:80]})")
-    state = GAState(
-        population=chromosome("state.population", t.population),
-        fitness=jnp.asarray(get("state.fitness", t.fitness.shape, t.fitness.dtype)),
-        energy=jnp.asarray(get("state.energy", t.energy.shape, t.energy.dtype)),
-        violation=jnp.asarray(get("state.violation", t.violation.shape, t.violation.dtype)),
-        best=chromosome("state.best", t.best),
-        best_energy=jnp.asarray(get("state.best_energy", (), t.best_energy.dtype)),
-        best_violation=jnp.asarray(get("state.best_violation", (), t.best_violation.dtype)),
-        generation=jnp.asarray(get("state.generation", (), np.int32)),
-        stall=jnp.asarray(get("state.stall", (), np.int32)),
-        key=state_key,
-    )
+    state = _state(arrays, template, state_key)
     if int(state.generation) != meta["generation"] or int(state.stall) < 0:
-        fail("state.generation does not match the record", npz)
-    cand = arrays.get("candidates.tour")
+        arrays.fail("state.generation does not match the record")
+    cand = arrays.arrays.get("candidates.tour")
     k = 0 if cand is None or cand.ndim != 2 else cand.shape[0]
-    candidates = chromosome("candidates", t.population, leading=k)
-    history = {}
-    for field in history_lib.FIELDS:
-        if f"history.{field}" not in arrays:
-            fail(f"missing array 'history.{field}'", npz)
-        history[field] = arrays[f"history.{field}"]
-    sizes = {h.shape for h in history.values()}
-    if len(sizes) != 1 or len(next(iter(sizes))) != 1:
-        fail("history arrays must be 1-D and of one length", npz)
     return Checkpoint(
         run=meta["run"],
         key=key,
         state=state,
-        candidates=candidates,
-        history=history,
+        candidates=arrays.chromosome("candidates", template.population, leading=k),
+        history=arrays.history(),
         generations=meta["generations"],
         elapsed_s=float(meta["elapsed_s"]),
     )

@@ -14,8 +14,8 @@ leg between two candidates costed exactly as the search costs it (`leg_cost`: eq
 r + 1 moves, Flat of its intermediates and motion samples), with its intermediate offsets or
 without, and `cycle_dp` picks the cheapest combination. Slot 0 is the chromosome itself, so a
 round is never worse than its start (by the DP's cost: time plus VIOLATION_PRICE seconds per
-unit of violation). Measured in session 5 (README "Not done yet"): as a refinement of GA results on
-Scene II it moved a plan by under 1%; it is a tested building block, not in the default GA.
+unit of violation). As a refinement of GA results on Scene II it
+moves a plan by under 1%; it is a tested building block, not in the default GA.
 """
 
 from __future__ import annotations
@@ -236,8 +236,8 @@ def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int
 # detour 0 is the direct move.
 DETOUR_SIGMA = 0.15
 # seed_plan tries the detours on the C^2 / DETOUR_PRUNE colliding legs of a layer whose direct
-# move is fastest (`detour_edges` keep). Measured (session 7, 128 coherent candidates, 3 keys):
-# the same DP cost as trying every leg on Scene II and III, 4x and 5x faster (9.5 -> 2.4 s,
+# move is fastest (`detour_edges` keep). With 128 coherent candidates and 3 keys
+# it gives the same DP cost as trying every leg on Scene II and III, 4x and 5x faster (9.5 -> 2.4 s,
 # 16.6 -> 3.3 s); C^2 / 16 lost 1% on one Scene II key.
 DETOUR_PRUNE = 8
 # Damped-least-squares steps (and damping) of `project_onto`.

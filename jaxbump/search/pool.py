@@ -16,10 +16,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbump.evolution import constraint, memetic
+from jaxbump.evolution.ga import GAState
 from jaxbump.evolution.settings import GAConfig, Settings
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
 from jaxbump.model.checker import missed_tasks, verify
+from jaxbump.model.chromosome import Chromosome, as_rows, take
 from jaxbump.search import cluster
 from jaxbump.world.scene import Scene
 
@@ -30,7 +32,7 @@ NUM_CANDIDATES = 32
 # The refinement before the choice ([ga] refine_pool = K candidates): REFINE_STEPS Adam steps
 # (REFINE_SHORT_STEPS when the GA's generations are fewer) of the gradient refinement
 # (gradient.refine) at REFINE_LEARNING_RATE (rad, decayed to a tenth).
-# Measured on Scene II's ten default plans (session 10): 100 steps at 0.01 took them 4.2% down
+# On Scene II's ten default plans 100 steps at 0.01 took them 4.2% down
 # (median), 300 at 0.03 6.9%, 1000 at 0.003 7.3%.
 REFINE_STEPS = 300
 REFINE_SHORT_STEPS = 20
@@ -39,8 +41,8 @@ REFINE_LEARNING_RATE = 0.03
 # FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe).
 REFINE_VIOLATION = 1e-3
 # Polish every run's candidates before the cluster seed re-plans its best, too: the
-# REFINE_BETWEEN_RUNS_K fastest (at most [ga] refine_pool). Measured (session 12, seeds 0-9, 300
-# generations): K = 4 against 16 took Scene II's median 4.455 -> 4.270 s and Scene III's
+# REFINE_BETWEEN_RUNS_K fastest (at most [ga] refine_pool). Seeds 0-9 at 300 generations:
+# K = 4 against 16 takes Scene II's median 4.455 -> 4.270 s and Scene III's
 # 6.030 -> 5.664 s, worst 4.763 -> 4.763 and 6.467 -> 6.378, for 5-9 s less a solve.
 REFINE_BETWEEN_RUNS = True
 REFINE_BETWEEN_RUNS_K = 4
@@ -211,8 +213,8 @@ def cluster_seeding(s: Settings, tour) -> bool:
 # position 0, `cluster.seed_plans`) seed the next run, beside the run's best moved onto the tour
 # (at most population - 1). The DP costs its legs with sampled detours, so its cheapest cycle
 # is not always the basin that ends fastest once the GA and the refinement have worked on it: the
-# next run compares eight. Measured with FINAL_DP_PLANS = 8 (session 13, README): Scene II
-# seeds 0-9 median / worst 4.325 / 4.763 -> 4.015 / 4.365 s.
+# next run compares eight. Eight against one: Scene II seeds 0-9 median / worst
+# 4.325 / 4.763 -> 4.015 / 4.365 s.
 SEED_PLANS = 8
 
 
@@ -262,7 +264,7 @@ def with_cluster_seed(key, problem, config: GAConfig, state, s: Settings, top: i
 # so far (the search's order) with new coherent candidates and detours, a basin hop that keeps
 # what it finds; up to FINAL_DP_ROUNDS rounds, stopping after FINAL_DP_PATIENCE in a row that
 # find nothing better (E lower by FINAL_DP_GAIN of itself, or feasible where the best was not).
-# Measured (README, session 14), Scene II seeds 0-9 in the solve: one round (session 13) six
+# Scene II seeds 0-9 in the solve: one round puts six
 # seeds in the 3.89 s basin, median / worst 4.015 / 4.365 s, walls 46-92 s; up to 6 rounds
 # (gain 0) seven, 3.891 / 4.355, 67-117 s; up to 4 (gain 5e-3) six, 3.891 / 4.364, 65-99 s.
 # Scene III seeds 0-2, 4 rounds: 0.1% faster, +57 s. The hops are too rare to pay for their
@@ -274,13 +276,13 @@ FINAL_DP_PATIENCE = 2
 FINAL_DP_GAIN = 5e-3
 # With the first round, the DP's cheapest cycle in every fold signature (`cluster.fold_plans`:
 # one posture family each, 2^(n - 1)), refined and joined: the other basins on the same tour,
-# which the DP's cheapest cycles overall never reach. Measured in the solve, seeds 0-9 (README,
-# sessions 14-15): Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
+# which the DP's cheapest cycles overall never reach. In the solve, seeds 0-9:
+# Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
 # 5.568 / 6.125 -> 5.535 / 5.869 s, none of the 20 worse by more than 0.02%; +10-20 s a solve.
 FINAL_FOLD_PLANS = True
 # Fold plans from this many keys (other coherent candidates and detours each): what the refinement
-# makes of a family's plan depends on them. Offline on session 15's Scene II pools (README
-# "Session 15"), two keys: worst seed 4.363 -> 4.144 s, median unchanged, +15-25 s a solve.
+# makes of a family's plan depends on them. On Scene II's final pools, two keys
+# instead of one: worst seed 4.363 -> 4.144 s, median unchanged, +15-25 s a solve.
 FINAL_FOLD_KEYS = 1
 # The same fold plans, refined, seed every cluster-seeded run after the first too
 # (`with_cluster_seed`), so that the run's generations finish the posture families the refinement
@@ -296,7 +298,7 @@ def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s:
     idle = 0
     for i in range(FINAL_DP_ROUNDS):
         plans, _ = cluster.seed_plans_jit(
-            key if i == 0 else jax.random.fold_in(key, i),  # one round: session 13's plans
+            key if i == 0 else jax.random.fold_in(key, i),  # round 0: the key the runs' DP used
             problem,
             best,
             s.cluster_seed,
@@ -308,7 +310,7 @@ def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s:
         pool = joined(pool, refined)
         if i == 0 and FINAL_FOLD_PLANS:
             key_fold = jax.random.fold_in(key, 99)
-            for j in range(FINAL_FOLD_KEYS):  # j = 0: session 15's plans
+            for j in range(FINAL_FOLD_KEYS):  # j = 0: the first round's key
                 key_j = key_fold if j == 0 else jax.random.fold_in(key_fold, j)
                 pool = with_fold_plans(key_j, problem, config, pool, best, s)
         if i + 1 == FINAL_DP_ROUNDS:
@@ -353,3 +355,17 @@ def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
     k = int(found.size)
     refined = refine_pool(problem, config, plans, k, pool_refine_steps(s))
     return plans, rows(refined, np.arange(k, 2 * k))
+
+
+def top_individuals(state: GAState, k: int) -> Chromosome:
+    """The best-ever individual followed by the k - 1 best of the final population (highest
+    fitness first: lowest E with "penalty", constraint domination with "deb")."""
+    order = jnp.argsort(-state.fitness, stable=True)[: max(k - 1, 0)]
+    rest = take(state.population, order)
+    best = as_rows(state.best)
+    return jax.tree_util.tree_map(lambda b, r: jnp.concatenate([b, r])[:k], best, rest)
+
+
+# top_individuals as one compiled program for the host loop (op by op it compiles some 20 small
+# programs for every new population shape).
+top_individuals_jit = jax.jit(top_individuals, static_argnums=1)

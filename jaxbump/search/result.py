@@ -26,7 +26,7 @@ FIELDS = (
     "wall_time_s",
     "seed",
 )
-# Written only by the gradient-refined variants (issue 5), after the fields above: `variant`
+# Written only by the gradient-refined variants, after the fields above: `variant`
 # ("ga+refine" or "memetic") and `refinement` (what the refinement did: "accepted: ...", or
 # "rejected: ..." when the exact checker or E refused it and the GA's plan was kept).
 OPTIONAL_FIELDS = ("variant", "refinement")

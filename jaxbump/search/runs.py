@@ -105,8 +105,8 @@ def successive(
 
 def best_seeds(top, state, s: Settings):
     """The plain next-run seeds (no cluster seed): the run's `seeding_fraction` share of the
-    population, its best first (`top(state, k)`: ga.top_individuals_jit for a run, a jitted
-    vmap of ga.top_individuals for a sweep's batch), or None when that share is no individual."""
+    population, its best first (`top(state, k)`: cand.top_individuals_jit for a run, a jitted
+    vmap of pool.top_individuals for a sweep's batch), or None when that share is no individual."""
     k = int(s.seeding_fraction * s.population)
     return top(state, k) if k > 0 else None
 
@@ -145,6 +145,26 @@ def stack_candidates(candidates, state):
     if candidates:
         return cand.joined(*candidates)
     return cand.rows(cand.one_row(state.best), slice(0, 0))
+
+
+def next_start(j: Job, candidates: list, run: int, key, state) -> Start:
+    """What the run after `run` starts from: a cluster seed on a fixed tour (its run's
+    candidates, the last of `candidates`, refined first and replaced in place) or the run's
+    best individuals."""
+    s, problem, config = j.settings, j.problem, j.config
+    if cand.cluster_seeding(s, j.tour):
+        key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
+        if s.refine_pool and cand.REFINE_BETWEEN_RUNS:
+            k = min(s.refine_pool, cand.REFINE_BETWEEN_RUNS_K)
+            candidates[-1], best = cand.refined_best(
+                problem, config, candidates[-1], k, cand.pool_refine_steps(s)
+            )
+            state = state._replace(best=best)
+        seeds, seed_tour = cand.with_cluster_seed(
+            key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
+        )
+        return Start(seeds, seed_tour, fixed_tour_params(j.params))
+    return Start(best_seeds(cand.top_individuals_jit, state, s), j.tour, first_params(j))
 
 
 def run_all(
@@ -186,21 +206,16 @@ def run_all(
             if bar_update is not None:
                 bar_update(state, metrics)
             if checkpoint is not None and mark[2] % checkpoint_every == 0:
-                checkpoint_lib.save(
-                    checkpoint,
-                    checkpoint_lib.Checkpoint(
-                        run=run,
-                        key=key,
-                        state=state,
-                        candidates=stack_candidates(candidates, state),
-                        history=history_lib.joined(parts)._asdict(),
-                        generations=total,
-                        elapsed_s=now,
-                    ),
-                    problem=problem,
-                    settings=s,
-                    tour=fixed,
+                ckpt = checkpoint_lib.Checkpoint(
+                    run=run,
+                    key=key,
+                    state=state,
+                    candidates=stack_candidates(candidates, state),
+                    history=history_lib.joined(parts)._asdict(),
+                    generations=total,
+                    elapsed_s=now,
                 )
+                checkpoint_lib.save(checkpoint, ckpt, problem=problem, settings=s, tour=fixed)
 
         state, _ = ga.run(
             key_run,
@@ -216,30 +231,15 @@ def run_all(
             start_tour=j.starts[min(run, 1)] if begin.tour is None else begin.tour,
         )
         total += int(state.generation)
-        candidates.append(ga.top_individuals_jit(state, cand.NUM_CANDIDATES))
+        candidates.append(cand.top_individuals_jit(state, cand.NUM_CANDIDATES))
         return state
-
-    def after_run(run, key, state) -> Start:
-        if cand.cluster_seeding(s, tour):
-            key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
-            if s.refine_pool and cand.REFINE_BETWEEN_RUNS:
-                k = min(s.refine_pool, cand.REFINE_BETWEEN_RUNS_K)
-                candidates[-1], best = cand.refined_best(
-                    problem, config, candidates[-1], k, cand.pool_refine_steps(s)
-                )
-                state = state._replace(best=best)
-            seeds, seed_tour = cand.with_cluster_seed(
-                key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
-            )
-            return Start(seeds, seed_tour, fixed_params)
-        return Start(best_seeds(ga.top_individuals_jit, state, s), tour, first_params(j))
 
     key, _ = successive(
         key,
         s.runs,
         first,
         one_run,
-        after_run,
+        lambda run, key, state: next_start(j, candidates, run, key, state),
         split=jax.random.split,
         first_run=first_run,
         resumed=ck is not None,

@@ -161,7 +161,7 @@ def _retry(key, j: runs_lib.Job, pool):
         seeds=cand.rows(pool, best_first[:k]),
         start_tour=j.tour,
     )
-    pool = cand.joined(pool, ga.top_individuals_jit(state, cand.NUM_CANDIDATES))
+    pool = cand.joined(pool, cand.top_individuals_jit(state, cand.NUM_CANDIDATES))
     plan, check, index = choose(j.scene, problem, retry, pool)
     return plan, check, index, pool, int(state.generation)
 

@@ -54,6 +54,22 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _compiled(key, problem, params, config, generations: int):
+    """(init, a chunk of `generations`, the population's energy), compiled ahead of time."""
+    never = jnp.int32(2**30)
+    shape = ga.init_shapes(problem, config)
+    init = ga.lower_init(key, problem, config).compile()
+    chunk = ga.run_chunk.lower(
+        shape, problem, params, never, never, config=config, length=generations
+    ).compile()
+    evaluate = (
+        jax.jit(evaluation.population_energy, static_argnames="config")
+        .lower(problem, shape.population, config)
+        .compile()
+    )
+    return init, chunk, evaluate
+
+
 def bench(
     scene: Scene,
     *,
@@ -85,23 +101,8 @@ def bench(
     never = jnp.int32(2**30)
     key = jax.random.key(seed)
 
-    shape = ga.init_shapes(problem, config)
     start = time.perf_counter()
-    init = ga.lower_init(key, problem, config).compile()
-    chunk = ga.run_chunk.lower(
-        shape,
-        problem,
-        params,
-        never,
-        never,
-        config=config,
-        length=generations,
-    ).compile()
-    evaluate = (
-        jax.jit(evaluation.population_energy, static_argnames="config")
-        .lower(problem, shape.population, config)
-        .compile()
-    )
+    init, chunk, evaluate = _compiled(key, problem, params, config, generations)
     compile_s = time.perf_counter() - start
 
     state = jax.block_until_ready(init(key, problem, *ga.init_inputs(problem, config)))
@@ -144,8 +145,19 @@ def bench(
         "platform": jax.devices()[0].platform,
     }
     chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
-    out["numpy_peer"] = "run" if numpy_peer else "off (--no-numpy)"
-    out["native_peer"] = "run" if native_peer else "off (--no-native)"
+    out.update(_peers(scene, s, chroms, repeats, numpy_peer, native_peer, out))
+    out["peak_rss_mb"] = peak_rss_mb()
+    return out
+
+
+def _peers(scene, s, chroms, repeats, numpy_peer, native_peer, out) -> dict:
+    """The NumPy and numba peers' figures on the same chromosomes (the keys of `bench` that
+    name them), each against `out`'s evaluations per second."""
+    population = chroms[0].shape[0]
+    got = {
+        "numpy_peer": "run" if numpy_peer else "off (--no-numpy)",
+        "native_peer": "run" if native_peer else "off (--no-native)",
+    }
     peer_module = load_peer() if numpy_peer else None
     if peer_module is not None:
         peer = peer_module.Peer(scene)
@@ -155,26 +167,25 @@ def bench(
             ),
             max(1, min(repeats, 3)),
         )
-        out["numpy_evaluations_per_s"] = population / peer_s
-        out["speedup_vs_numpy"] = out["evaluations_per_s"] / out["numpy_evaluations_per_s"]
+        got["numpy_evaluations_per_s"] = population / peer_s
+        got["speedup_vs_numpy"] = out["evaluations_per_s"] / got["numpy_evaluations_per_s"]
     native_module = load_peer("native_peer") if native_peer else None
     if native_peer and native_module is None:
-        out["native_peer"] = NATIVE_MISSING
+        got["native_peer"] = NATIVE_MISSING
     if native_module is not None:
         native = native_module.NativePeer(scene)
         kwargs = dict(violation_price=s.violation_price)
         start = time.perf_counter()
         native.search_energy(*(x[:2] for x in chroms), s.encoding, s.motion_samples, **kwargs)
-        out["native_compile_s"] = time.perf_counter() - start
+        got["native_compile_s"] = time.perf_counter() - start
         native_s = _median_time(
             lambda: native.search_energy(*chroms, s.encoding, s.motion_samples, **kwargs),
             repeats,
         )
-        out["native_evaluations_per_s"] = population / native_s
-        out["speedup_vs_native"] = out["evaluations_per_s"] / out["native_evaluations_per_s"]
-        out["native_threads"] = native_module.numba.get_num_threads()
-    out["peak_rss_mb"] = peak_rss_mb()
-    return out
+        got["native_evaluations_per_s"] = population / native_s
+        got["speedup_vs_native"] = out["evaluations_per_s"] / got["native_evaluations_per_s"]
+        got["native_threads"] = native_module.numba.get_num_threads()
+    return got
 
 
 def _points_per_evaluation(scene: Scene, motion_samples: int) -> int:

@@ -37,6 +37,18 @@ class MissedTasks(RuntimeError):
     """A result whose tip misses a task point, where an accurate one is needed."""
 
 
+def _print_summary(r) -> None:
+    print(f"scene {r.scene}: tour {'-'.join(map(str, r.tour + r.tour[:1]))}")
+    print(f"  cycle time {r.cycle_time:.4f} s, objective {r.objective:.6g}, flat {r.flat:.3g}")
+    print(
+        f"  exact check: {'collision-free' if r.collision_free else 'COLLIDES'}, "
+        f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}"
+    )
+    print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
+    if r.refinement:
+        print(f"  {r.variant}: {r.refinement}")
+
+
 def _solve(args) -> int:
     from jaxbump.search.solver import solve
     from jaxbump.tools import export, plot
@@ -78,15 +90,7 @@ def _solve(args) -> int:
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
         plt.close(fig)
     r = sol.result
-    print(f"scene {r.scene}: tour {'-'.join(map(str, r.tour + r.tour[:1]))}")
-    print(f"  cycle time {r.cycle_time:.4f} s, objective {r.objective:.6g}, flat {r.flat:.3g}")
-    print(
-        f"  exact check: {'collision-free' if r.collision_free else 'COLLIDES'}, "
-        f"min clearance {r.min_clearance:.4g}, max position error {r.max_position_error:.3g}"
-    )
-    print(f"  {r.generations} generations, {r.evaluations} evaluations, {r.wall_time_s:.1f} s")
-    if r.refinement:
-        print(f"  {r.variant}: {r.refinement}")
+    _print_summary(r)
     if not r.collision_free:
         print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
         from jaxbump.tools.reachability import blocked_summary
@@ -399,20 +403,7 @@ def _cache_command(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jaxbump",
-        description="Time-optimal task scheduling of planar arms on a B-spline bump surface.",
-    )
-    from jaxbump import __version__
-
-    parser.add_argument("--version", action="version", version=f"jaxbump {__version__}")
-    parser.add_argument(
-        "--no-cache",
-        action="store_true",
-        help="no persistent compilation cache for this run (JAXBUMP_CACHE=off: never)",
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_solve(sub) -> None:
     p = sub.add_parser("solve", help="solve a scene with the GA and write DIR/result.json")
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("--out", required=True, help="output folder")
@@ -441,6 +432,9 @@ def build_parser() -> argparse.ArgumentParser:
         "not given are the checkpoint's",
     )
     p.set_defaults(func=_solve)
+
+
+def _add_compare(sub) -> None:
     p = sub.add_parser("compare", help="run the variants over seeds; DIR/compare.csv and .png")
     p.add_argument("scene")
     p.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 0,3,5 (default 0-9)")
@@ -451,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=("default", "paper"), help="GA preset")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_compare)
+
+
+def _add_sweep(sub) -> None:
     p = sub.add_parser(
         "sweep", help="many runs (scenes x seeds x rates) as few compiled programs; DIR/sweep.csv"
     )
@@ -473,6 +470,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_sweep)
 
+
+def _add_plot(sub) -> None:
     p = sub.add_parser("plot", help="write the pictures of a result (surface, arm, tour, GIF)")
     p.add_argument("scene")
     p.add_argument("result")
@@ -483,11 +482,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=160, help="frames in motion.gif")
     p.add_argument("--no-animation", action="store_true", help="skip motion.gif")
     p.set_defaults(func=_plot)
+
+
+def _add_verify(sub) -> None:
     p = sub.add_parser("verify", help="re-run the exact checker on a stored result")
     p.add_argument("scene")
     p.add_argument("result")
     p.add_argument("--json", action="store_true", help="print the check as one JSON object")
     p.set_defaults(func=_verify)
+
+
+def _add_export(sub) -> None:
     p = sub.add_parser("export", help="write the cycle as a joint trajectory (JSON or CSV)")
     p.add_argument("scene")
     p.add_argument("result")
@@ -504,6 +509,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--force", action="store_true", help="export a plan that collides (exact check) anyway"
     )
     p.set_defaults(func=_export)
+
+
+def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="time the compiled objective and generations (and NumPy)")
     p.add_argument("scene")
     p.add_argument("--population", type=int, help="population size (default 10000)")
@@ -518,12 +526,43 @@ def build_parser() -> argparse.ArgumentParser:
     _add_parallel_options(p)
     p.add_argument("--json", action="store_true", help="also print one JSON object, last line")
     p.set_defaults(func=_bench)
+
+
+def _add_cache(sub) -> None:
     p = sub.add_parser("cache", help="where the compilation cache is and how big; --clear")
     p.add_argument("--clear", action="store_true", help="delete every cached executable")
     p.set_defaults(func=_cache_command)
+
+
+def _add_show(sub) -> None:
     p = sub.add_parser("show", help="load a scene and print a summary")
     p.add_argument("scene")
     p.set_defaults(func=_show)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="jaxbump",
+        description="Time-optimal task scheduling of planar arms on a B-spline bump surface.",
+    )
+    from jaxbump import __version__
+
+    parser.add_argument("--version", action="version", version=f"jaxbump {__version__}")
+    parser.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="no persistent compilation cache for this run (JAXBUMP_CACHE=off: never)",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_solve(sub)
+    _add_compare(sub)
+    _add_sweep(sub)
+    _add_plot(sub)
+    _add_verify(sub)
+    _add_export(sub)
+    _add_bench(sub)
+    _add_cache(sub)
+    _add_show(sub)
     return parser
 
 

@@ -55,9 +55,7 @@ def _dask():
         import dask
         from dask import distributed
     except ImportError:
-        raise SweepError(
-            "--dask needs Dask distributed: pip install 'jaxbump[dask]'"
-        ) from None
+        raise SweepError("--dask needs Dask distributed: pip install 'jaxbump[dask]'") from None
     return dask, distributed
 
 

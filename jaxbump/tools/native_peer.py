@@ -90,6 +90,53 @@ def _wrap(d, continuous):
     return d
 
 
+@numba.njit(fastmath=True, inline="always")
+def _decode_tasks(seq, tour, task, keyed, r, base, lengths, tasks):
+    """Fill the task rows of `seq` (the configurations in tour order); returns D (eq. 8), the
+    squared tip errors against the task points."""
+    m, n = tour.shape[0], lengths.shape[0]
+    d = _F(0.0)
+    for pos in range(m):
+        tid = tour[pos]
+        src = tid if keyed else pos
+        row = pos * (1 + r)
+        for j in range(n):
+            seq[row, j] = task[src, j]
+        x = base[0]
+        y = base[1]
+        phi = _F(0.0)
+        for j in range(n):
+            phi += seq[row, j]
+            x += lengths[j] * np.cos(phi)
+            y += lengths[j] * np.sin(phi)
+        d += (x - tasks[tid, 0]) ** 2 + (y - tasks[tid, 1]) ** 2
+    return d
+
+
+@numba.njit(fastmath=True, inline="always")
+def _decode_intermediates(seq, tour, inter, keyed, r, continuous, lo, hi):
+    """Fill the r intermediate rows after each task row of `seq`."""
+    m, n = tour.shape[0], seq.shape[1]
+    for pos in range(m):
+        row = pos * (1 + r)
+        nxt = ((pos + 1) % m) * (1 + r)
+        src = tour[pos] if keyed else pos
+        for q in range(r):
+            for j in range(n):
+                if keyed:  # offsets from the straight line between the two tasks
+                    line = seq[row, j] + _F((q + 1) / (r + 1)) * _wrap(
+                        seq[nxt, j] - seq[row, j], continuous
+                    )
+                    angle = line + inter[src, q, j]
+                    if continuous:
+                        angle = lo[j] + (angle - lo[j]) % TWO_PI
+                    else:
+                        angle = min(max(angle, lo[j]), hi[j])
+                else:
+                    angle = inter[src, q, j]
+                seq[row + 1 + q, j] = angle
+
+
 @numba.njit(parallel=True, fastmath=True)
 def search_energies(
     tour,
@@ -123,40 +170,8 @@ def search_energies(
         bu = np.empty(table_u.shape[1], np.float32)
         bv = np.empty(table_v.shape[1], np.float32)
         moved = np.empty(n, np.float32)
-        d = _F(0.0)
-        for pos in range(m):  # decode: the configurations in tour order
-            tid = tour[i, pos]
-            src = tid if keyed else pos
-            row = pos * (1 + r)
-            for j in range(n):
-                seq[row, j] = task[i, src, j]
-            # D (eq. 8): the tip of the task configuration against its task point
-            x = base[0]
-            y = base[1]
-            phi = _F(0.0)
-            for j in range(n):
-                phi += seq[row, j]
-                x += lengths[j] * np.cos(phi)
-                y += lengths[j] * np.sin(phi)
-            d += (x - tasks[tid, 0]) ** 2 + (y - tasks[tid, 1]) ** 2
-        for pos in range(m):
-            row = pos * (1 + r)
-            nxt = ((pos + 1) % m) * (1 + r)
-            src = tour[i, pos] if keyed else pos
-            for q in range(r):
-                for j in range(n):
-                    if keyed:  # offsets from the straight line between the two tasks
-                        line = seq[row, j] + _F((q + 1) / (r + 1)) * _wrap(
-                            seq[nxt, j] - seq[row, j], continuous
-                        )
-                        angle = line + inter[i, src, q, j]
-                        if continuous:
-                            angle = lo[j] + (angle - lo[j]) % TWO_PI
-                        else:
-                            angle = min(max(angle, lo[j]), hi[j])
-                    else:
-                        angle = inter[i, src, q, j]
-                    seq[row + 1 + q, j] = angle
+        d = _decode_tasks(seq, tour[i], task[i], keyed, r, base, lengths, tasks)
+        _decode_intermediates(seq, tour[i], inter[i], keyed, r, continuous, lo, hi)
         tc = _F(0.0)
         flat = _F(0.0)
         motion = _F(0.0)

@@ -39,7 +39,7 @@ import numpy as np
 from jaxbump.evolution import ga, memory
 from jaxbump.evolution import settings as settings_lib
 from jaxbump.search.guard import check_objective
-from jaxbump.search.pool import NUM_CANDIDATES, choose
+from jaxbump.search.pool import NUM_CANDIDATES, choose, top_individuals
 from jaxbump.search.result import write_atomic
 from jaxbump.search.runs import Start, best_seeds, start_tours, successive
 from jaxbump.search.solver import make_result, memetic_info
@@ -237,7 +237,7 @@ def _chunk_batch(states, problems, params, max_gen, max_stall, *, config, length
 
 init_batch = jax.jit(_init_batch, static_argnames="config")
 chunk_batch = jax.jit(_chunk_batch, static_argnames=("config", "length"))
-_top_batch = jax.jit(jax.vmap(ga.top_individuals, in_axes=(0, None)), static_argnums=1)
+_top_batch = jax.jit(jax.vmap(top_individuals, in_axes=(0, None)), static_argnums=1)
 _split_batch = jax.jit(jax.vmap(jax.random.split))
 
 
