@@ -62,8 +62,8 @@ SCENES = {
     ],
     # The paper's scenes as shipped (configs/), best known in quality_best_known.json.
     "paper": [("scene1", {}), ("scene2", {}), ("scene3", {})],
-    # Not in the default sets: no run has found a collision-free plan (README, "Solution
-    # quality"): two long runs (population 1000, ga+refine) ended at 34.1 and 34.5 s, colliding.
+    # Not in the default sets: no run has found a collision-free plan; two long runs
+    # (population 1000, ga+refine) ended at 34.1 and 34.5 s, colliding.
     "hard": [
         (202, dict(num_joints=4, num_tasks=7, num_obstacles=5)),
         # every default plan collides (seeds 0-2: 56-70 s, 136-205 s a solve);

@@ -51,7 +51,7 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
     # Each run draws what solve draws for its seed: the batched initial populations are
     # solve's (same tours; angles and energies up to float32 rounding, which the batched
     # program does in another order; over hundreds of generations the GA amplifies that, so
-    # the final plans are not solve's, only as good: README "Sweeps").
+    # the final plans are not solve's, only as good).
     spec_obj = sweep_lib.load_spec(spec)
     (batch,) = sweep_lib.batches(spec_obj)
     states = sweep_lib.initial_states(batch, spec_obj)

@@ -17,7 +17,7 @@ from jaxbump.world.problem import Problem
 
 # Individuals evaluated per batch: the population is evaluated as lax.map over batches of
 # this many, each batch vmapped, so the intermediate arrays of one batch stay in cache and
-# memory stays bounded for large populations (README "Performance": 1.3-1.5x at P = 10^4).
+# memory stays bounded for large populations (1.3-1.5x faster than one vmap at P = 10^4).
 EVAL_BATCH = 1024
 
 

@@ -46,7 +46,7 @@ OPTIMIZERS = ("adam", "lbfgs")
 # deterministic function of its inputs.
 JITTER_SEED = 17
 # Unit square: a refined iterate whose tips are all this close to their points (half of the
-# 1e-4 of the workspace size that README promises for ga+refine) may replace the GA's plan.
+# 1e-4 of the workspace size that ga+refine keeps its plans within) may replace the GA's plan.
 MISS_TOLERANCE = 5e-5
 
 

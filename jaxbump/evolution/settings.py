@@ -70,7 +70,7 @@ class GAConfig(NamedTuple):
                       compare by E, infeasible ones by violation, then E), used by selection,
                       elitism, migration, the best-so-far and the memetic write-back.
                       "feasible_first": feasible ones first, then everyone by E. Both measured
-                      worse than "penalty" on Scene II (README), so opt-in.
+                      worse than "penalty" on Scene II (docs/algorithm.md), so opt-in.
     violation_price:  seconds of cycle time the search charges, at the least, per unit of
                       violation: the weight of Flat (and of the motion samples) in the search
                       energy is max(w2, w1 violation_price), so the weights can raise the price
@@ -167,9 +167,9 @@ def make_params(
     )
 
 
-# Values of the options beyond the paper, per preset. "paper" is section 5 as written;
-# "default" is what jaxbump recommends (README: "Encodings and presets"). A key here that is
-# not a [ga] key (selection, mutation, ...) is a preset-only setting: overrides may set it.
+# Values of the options beyond the paper, per preset. "paper" is section 5 as written; "default" is
+# what jaxbump recommends (docs/algorithm.md, "What the default adds"). A key here that is not a
+# [ga] key (selection, mutation, ...) is a preset-only setting: overrides may set it.
 PRESETS = {
     "paper": {
         "generations": 500,
@@ -222,7 +222,7 @@ _PRESET_ONLY = tuple(k for k in PRESETS["default"] if k not in GA_KEYS)
 assert all(set(p) == set(PRESETS["default"]) for p in PRESETS.values()), "presets differ in keys"
 
 # Every [ga] key (schema order), then the preset-only ones. Values: as the schema checks them
-# (int, float, bool, str); scene._SCHEMA["ga"] gives each key's range and README each meaning.
+# (int, float, bool, str); scene._SCHEMA["ga"] gives each key's range, docs/formats.md each meaning.
 Settings = NamedTuple("Settings", [(k, Any) for k in (*GA_FIELDS, *_PRESET_ONLY)])
 Settings.__doc__ = "Every [ga] value, the preset's filled in (settings.PRESETS, scene._SCHEMA)."
 

@@ -71,8 +71,12 @@ def solve_last_two(theta, target, link_lengths, base, lo, hi) -> jax.Array:
     toward it). Angles are wrapped into [lo, lo + 2 pi) and clipped to [lo, hi].
 
     Args:
-      theta: (n,) joint angles; target: (2,) tip position; link_lengths (n,); base (2,);
-      lo, hi: (n,) joint limits, radians.
+      theta: (n,) joint angles, radians.
+      target: (2,) tip position.
+      link_lengths: (n,).
+      base: (2,).
+      lo: (n,) lower joint limits, radians.
+      hi: (n,) upper joint limits, radians.
     Returns:
       (n,) joint angles.
     """

@@ -80,7 +80,7 @@ def config_flatness(problem: Problem, configs) -> jax.Array:
     heights = bump_height(problem, points)
     heights = heights.reshape(heights.shape[:-2] + (-1,))
     # The mean as a dot product: XLA on the CPU would fuse the surface's gathers into a sum
-    # reduction and run several times slower (README "Performance").
+    # reduction and run several times slower (5x on its own: 17 against 77 Mpoints/s).
     return heights @ jnp.full(heights.shape[-1:], 1.0 / heights.shape[-1], heights.dtype)
 
 

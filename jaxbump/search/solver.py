@@ -1,6 +1,6 @@
 """`solve`: a scene to a verified Result, read top to bottom: settings (settings.py), the
-successive GA runs (runs.py), the candidates (candidates.py: every run's best, the cluster DP's
-and fold plans, the refinement), the choice (candidates.choose, by the exact checker; one retry run
+successive GA runs (runs.py), the candidate pool (pool.py: every run's best, the cluster DP's
+and fold plans, the refinement), the choice (pool.choose, by the exact checker; one retry run
 with denser motion samples when every candidate collides), the result (eq. 5-9 terms and the
 exact check), refined by gradient for the ga+refine variant.
 """

@@ -451,7 +451,7 @@ def _add_sweep(sub) -> None:
     p = sub.add_parser(
         "sweep", help="many runs (scenes x seeds x rates) as few compiled programs; DIR/sweep.csv"
     )
-    p.add_argument("spec", help="sweep spec (TOML: scenes, seeds, rates, [ga]; see README)")
+    p.add_argument("spec", help="sweep spec (TOML: scenes, seeds, rates, [ga]; see docs/usage.md)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(

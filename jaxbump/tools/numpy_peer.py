@@ -2,10 +2,10 @@
 population, no JAX. It is the peer `jaxbump bench` times against, and an oracle for the tests
 (tests/test_numpy_peer.py checks that the JAX objective equals it on random chromosomes).
 
-Same chromosome (tour, task, inter; "paper" or "keyed" encoding, chromosome.py), same terms
-(eqs. 5-9, plus the Flat of `motion_samples` configurations inside every move, weighted by w2,
-as chromosome.search_energy adds). Written from the paper and the README conventions, not from the
-JAX code: the B-spline basis is the Cox-de Boor triangle (The NURBS Book, A2.2) vectorized over
+Same chromosome (tour, task, inter; "paper" or "keyed" encoding, chromosome.py), same terms (eqs.
+5-9, plus the Flat of `motion_samples` configurations inside every move, weighted by w2, as
+chromosome.search_energy adds). Written from the paper and docs/formats.md's conventions, not from
+the JAX code: the B-spline basis is the Cox-de Boor triangle (The NURBS Book, A2.2) vectorized over
 points, on the clamped uniform knot vector; lengths in world units, converted to the unit square
 only where the surface is read and D is measured.
 

@@ -1,14 +1,13 @@
 """`jaxbump sweep`: many GA runs (scenes x seeds x rates) as few compiled programs.
 
-A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, with the keys
-and random draws `jaxbump solve` makes for that seed and those rates (the batched program rounds
-float32 in another order, so after many generations a run's plan is not bit for bit solve's;
-README "Sweeps"). Runs whose scenes give Problems of
-one shape and whose settings give one static GAConfig form a batch: its GA is `ga.init` and
-`ga.chunk_generations` vmapped over the runs (problems, keys, rates and generation limits are
-traced, so they batch), one compiled program per batch whatever the number of seeds and rates.
-A run that terminates early idles (no-op steps) until its batch is done. The candidates of
-every run are then checked by the exact checker as in `candidates.choose`.
+A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, with the keys and
+random draws `jaxbump solve` makes for that seed and those rates (the batched program rounds float32
+in another order, so after many generations a run's plan is not bit for bit solve's). Runs whose
+scenes give Problems of one shape and whose settings give one static GAConfig form a batch: its GA
+is `ga.init` and `ga.chunk_generations` vmapped over the runs (problems, keys, rates and generation
+limits are traced, so they batch), one compiled program per batch whatever the number of seeds and
+rates. A run that terminates early idles (no-op steps) until its batch is done. The candidates of
+every run are then checked by the exact checker as in `pool.choose`.
 
     scenes = ["../configs/scene1.toml"]   # paths relative to the spec file
     seeds = [0, 1]                        # or "0-9"

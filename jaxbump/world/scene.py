@@ -225,7 +225,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "euclidean_start": (boolean, None),
         "cluster_seed": (integer(0, 4096), None),
         "refine_pool": (integer(0, 4096), None),
-        # The gradient-refined variants (jaxbump.refine; README: "GA against gradient").
+        # The gradient-refined variants (jaxbump.refine; docs/algorithm.md, "Variants").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),
         "refine_top": (integer(1, 10_000), 4),

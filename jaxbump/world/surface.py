@@ -79,8 +79,8 @@ def _basis(table: jax.Array, x: jax.Array) -> tuple[jax.Array, list[jax.Array]]:
     (the uniform B-spline): only the p spans at each end differ. So, for p <= 3, each
     coefficient is the interior one replaced by selects at the 2 p boundary spans: elementwise
     code that XLA vectorizes, no gather at all. Higher degrees gather the span's row of
-    coefficients. Then p Horner steps per basis function. (README "Performance": the selects and
-    scalar control gathers run at about 2.5x the speed of gathered rows on the CPU.)
+    coefficients. Then p Horner steps per basis function. (The selects and scalar control
+    gathers run at about 2.5x the speed of gathered rows on the CPU.)
     """
     spans, width = table.shape[0], table.shape[-1]
     p = width - 1
@@ -134,7 +134,8 @@ def surface_height(control, u, v, degree=(2, 2)) -> jax.Array:
 
     Args:
       control: (N, N) control heights z_ij; the first axis runs along u (x), the second along v.
-      u, v: arrays of equal shape, parameters in [0, 1] (the unit square of the workspace).
+      u: parameters in [0, 1] along x (the unit square of the workspace), any shape.
+      v: parameters in [0, 1] along y, the shape of u.
       degree: (p, q), the degrees along u and v; static.
     Returns:
       S_z with the shape of u, in the dtype of `control`. Jit-, vmap- and grad-able.
