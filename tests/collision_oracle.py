@@ -49,3 +49,34 @@ def collides(scene, result: dict, max_step: float = 2e-3) -> bool:
     if not np.all(shapely.within(arms, box)):
         return True
     return any(np.any(shapely.intersects(arms, shapely.Polygon(p))) for p in scene.obstacles)
+
+
+def swept_sector(base, radius: float, a0: float, a1: float, half_width: float, *, outer: bool):
+    """The region a straight arm of length `radius` (all joints at 0 but the first) sweeps
+    turning from angle a0 to a1 about `base`, grown by half_width (a capsule arm), as a shapely
+    polygon. The arc is a polyline: through points on the circle (`outer=False`, inside the
+    true region) or scaled to touch it from outside (`outer=True`, containing it)."""
+    k = 2048
+    angles = np.linspace(a0, a1, k)
+    scale = 1.0 / np.cos(0.5 * abs(a1 - a0) / (k - 1)) if outer else 1.0
+    arc = np.asarray(base) + radius * scale * np.stack([np.cos(angles), np.sin(angles)], -1)
+    sector = shapely.Polygon(np.vstack([np.asarray(base)[None], arc]))
+    return sector.buffer(half_width, quad_segs=64) if half_width > 0 else sector
+
+
+def min_distance(scene, configs, max_motion: float) -> float:
+    """The least distance (world units; 0 where they meet) between the arm, a segment or a
+    capsule, and any obstacle over a move through the configurations `configs` (T, n) sampled
+    so that no arm point moves more than `max_motion` between two samples. A sampled oracle:
+    its value is at least the true minimum."""
+    reach = np.cumsum(scene.link_lengths[::-1])[::-1]
+    seq = []
+    for a, b in zip(configs[:-1], configs[1:], strict=True):
+        k = max(1, int(np.ceil(np.abs(b - a) @ reach / max_motion)))
+        seq.append(a + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (b - a))
+    seq.append(configs[-1:])
+    arms = shapely.linestrings(arm_points(scene, np.concatenate(seq)))
+    best = np.inf
+    for p in scene.obstacles:
+        best = min(best, float(np.min(shapely.distance(arms, shapely.Polygon(p)))))
+    return best - scene.link_width / 2

@@ -198,3 +198,92 @@ class _Capture:
         self.buf.seek(0)
         self.buf.truncate()
         return types.SimpleNamespace(err=err)
+
+
+def test_a_wall_a_ten_thousandth_of_the_workspace_thick_is_no_way_through(tmp_path, capsys):
+    """THIN_WALL's arm and points, the wall 0.002 thick (1e-4 of the workspace, 0.0064 of a grid
+    cell): a twentieth of the checker's first sampling step. Unavoidable, so exit 3."""
+    text = thin_wall_scene(1e-4 * 20.0 / SPACING, 0.0, 5.5)
+    code, err, scene_file, out = solve_cli(tmp_path, text, capsys)
+    assert code == EXIT_COLLIDES, err
+    assert not (out / "trajectory.csv").exists()
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["collision_free"] is False
+    assert collides(parse_scene(text), doc, max_step=5e-5)  # shapely, sampled finer than the wall
+    target = tmp_path / "traj.csv"
+    assert main(["export", str(scene_file), str(out / "result.json"), "--out", str(target)]) == 3
+    assert not target.exists()
+
+
+# The issue's swing: a straight two-link arm (2.5 + 2.5) from pi/2 - 0.3 to pi/2 + 0.3 and back,
+# through a wall on the y-axis, as a result file for the CLI.
+SWING = """
+name = "swing"
+[workspace]
+origin = [-10.0, -10.0]
+size = 20.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [2.5, 2.5]
+joint_velocity = 1.0
+[[obstacle]]
+polygon = [[{a}, 3.0], [{b}, 3.0], [{b}, 4.5], [{a}, 4.5]]
+[[task]]
+point = [{x0}, {y0}]
+[[task]]
+point = [{x1}, {y1}]
+[objective]
+intermediate = 0
+"""
+
+
+def swing_files(folder, thickness, offset):
+    a0, a1 = np.pi / 2 - 0.3, np.pi / 2 + 0.3
+    tips = [(5.0 * np.cos(a), 5.0 * np.sin(a)) for a in (a0, a1)]
+    scene = folder / "swing.toml"
+    scene.write_text(
+        SWING.format(
+            a=offset - thickness / 2,
+            b=offset + thickness / 2,
+            x0=tips[0][0],
+            y0=tips[0][1],
+            x1=tips[1][0],
+            y1=tips[1][1],
+        )
+    )
+    doc = {
+        "scene": "swing",
+        "tour": [1, 2],
+        "task_configs": [[a0, 0.0], [a1, 0.0]],
+        "intermediate_configs": [[], []],
+        "cycle_time": 1.2,
+        "flat": 0.0,
+        "position_error": 0.0,
+        "max_position_error": 0.0,
+        "objective": 0.0,
+        "collision_free": True,  # what a sampled check said: the CLI must not believe it
+        "min_clearance": 0.00087,
+        "generations": 1,
+        "evaluations": 1,
+        "wall_time_s": 0.0,
+        "seed": 0,
+    }
+    result = folder / "result.json"
+    result.write_text(json.dumps(doc))
+    return scene, result
+
+
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(st.floats(2e-3, 4e-2), st.floats(-1.0, 1.0))
+def test_verify_and_export_report_a_swing_through_a_thin_wall(thickness, offset):
+    """Walls from 1e-4 to 2e-3 of the workspace thick, anywhere the swing crosses: `jaxbump
+    verify` exits 1 and says collides, `jaxbump export` refuses (3)."""
+    with tempfile.TemporaryDirectory() as folder, _Capture() as capsys:
+        scene, result = swing_files(Path(folder), thickness, offset)
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            assert main(["verify", str(scene), str(result), "--json"]) == 1
+        assert json.loads(out.getvalue())["status"] == "collides"
+        target = Path(folder) / "t.json"
+        assert main(["export", str(scene), str(result), "--out", str(target)]) == 3
+        assert not target.exists() and "collides" in capsys.readouterr().err

@@ -174,11 +174,13 @@ point = [-4.0, 1.0]
         ("[[0.0, 0.0], [1.0, 0.0], [0.5, -1.0]]", 0.0, "touches obstacle[0]"),
         ("[[0.2, 0.0], [1.0, 0.0], [0.5, -1.0]]", 0.5, "touches obstacle[0]"),
         ("[[4.1, 0.8], [5.0, 0.0], [4.5, 2.0]]", 0.5, "within link_width/2 of obstacle[0]"),
+        # 0.2 from the task point: within a clearance of 0.25 asked for by thin links
+        ("[[4.1, 0.8], [5.0, 0.0], [4.5, 2.0]]", "0.0\nclearance = 0.25", "+ clearance of"),
     ],
 )
 def test_degenerate_obstacles_are_refused_with_one_line(polygon, width, message):
     """Repeated vertices, zero area, an obstacle touching the base (or within link_width/2 of
-    it), a task point within link_width/2 of an obstacle."""
+    it), a task point within link_width/2 (+ the clearance asked for) of an obstacle."""
     text = _DEGENERATE_BASE.replace(
         "joint_velocity = 0.6", f"joint_velocity = 0.6\nlink_width = {width}"
     )

@@ -2,10 +2,21 @@
 
 The bump surface is the optimizer's view of the obstacles; this module is the truth that every
 result reports. It never looks at the surface. Every move between successive configurations is
-the straight line in joint space (the shorter way round for continuous joints) and is sampled so
-densely that no point of the arm moves more than `resolution` (0.2% of the workspace size by
-default) between two samples; at each sample every link is tested, as a segment (or a capsule of
-the scene's link_width), against every obstacle polygon and the workspace walls.
+the straight line in joint space (the shorter way round for continuous joints). At a pose every
+link is tested, as a segment (or a capsule of the scene's link_width), against every obstacle
+polygon and the workspace walls, exactly.
+
+Between poses the check is certified, not sampled. Along a move with joint displacement dtheta
+no point of the arm moves more than S = sum_j |dtheta_j| R_j per unit of the move's fraction
+(R_j: the length of the links from joint j outward), and the clearance is 1-Lipschitz in the
+arm's points, so over an interval of the move whose ends have clearances c_a and c_b the
+clearance is at least (c_a + c_b - S h) / 2, h the interval's length (conservative advancement,
+as FCL's continuous collision check does it). The move is first sampled so that no arm point
+moves more than `resolution` between samples; every interval whose bound does not clear the
+required clearance, and neither of whose ends penetrates (that interval is proven to collide),
+is halved, in one vectorized batch per round, until it does or until the arm moves less than
+`tolerance` across it. The certified clearance is the least bound over all
+intervals: a proven lower bound on the clearance over the whole continuum of the motion.
 """
 
 from __future__ import annotations
@@ -13,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,6 +32,11 @@ from jaxbump.world import geometry
 from jaxbump.world.scene import Scene
 
 _CHUNK = 4096  # sample configurations per batch of segment tests
+# From `resolution` down to `tolerance` of arm motion is log2(resolution / tolerance) rounds of
+# halving (about 8 at the defaults). The interval count is capped so that a tolerance far below
+# the resolution cannot make the work explode: refinement stops there, and the bound over the
+# intervals is still a proven one, only a looser one.
+_MAX_INTERVALS = 1 << 17
 _DEPTH_POINTS = 65  # points per link used to measure penetration depth (collision is exact)
 LIMIT_TOLERANCE = 1e-6  # rad: float32 storage of a clipped angle may pass a limit by an ulp
 # A plan puts its tip on a task point when it misses it by at most this fraction of the
@@ -35,22 +52,40 @@ class SolutionError(ValueError):
 class Verification:
     """What the exact check found.
 
-    collision_free:          no link touches an obstacle or leaves the workspace at any sample
-                             of the motion (min_clearance > 0).
-    min_clearance:           world units; the smallest distance between a link (capsule surface
-                             when link_width > 0) and an obstacle or wall over the motion,
-                             negative when a link penetrates (minus the penetration depth).
+    collision_free:          the certified clearance is above the required clearance: no link
+                             comes closer than that to an obstacle or a wall anywhere along the
+                             motion (status "free").
+    status:                  "free"; "touching" when no pose tested penetrates deeper than
+                             `tolerance` but the clearance cannot be proven above the required
+                             one (the motion comes within `tolerance` of an obstacle, or closer
+                             than the required clearance); "collides" when a pose tested
+                             penetrates an obstacle, or leaves the workspace, by more than
+                             `tolerance`. Only "free" is collision-free.
+    min_clearance:           world units; the smallest clearance of the poses tested (link, or
+                             capsule surface when link_width > 0, to an obstacle or wall),
+                             negative when a link penetrates (minus the penetration depth). The
+                             true minimum over the motion lies between certified_clearance and
+                             this.
+    certified_clearance:     world units; a proven lower bound on the clearance over the whole
+                             continuous motion.
+    required_clearance:      world units; the scene's [robot] clearance, 0 unless asked for.
+    tolerance:               world units; the least arm motion across an interval of a move
+                             that the check still halves.
     max_position_error:      world units, the largest tip miss over the task points.
     position_errors:         (M,) world units, the miss at each tour position.
     joint_limit_violations:  [(configuration index, joint, angle)] outside [lo, hi] (limited
                              joints only); configuration index k of the sequence of M (1 + r).
     worst_move:              index of the move (from configuration k to k + 1) with the
                              smallest clearance, and worst_fraction the fraction along it.
-    num_samples:             configurations tested.
+    num_samples:             poses tested.
     """
 
     collision_free: bool
+    status: str
     min_clearance: float
+    certified_clearance: float
+    required_clearance: float
+    tolerance: float
     max_position_error: float
     position_errors: tuple[float, ...]
     joint_limit_violations: tuple[tuple[int, int, float], ...]
@@ -184,26 +219,122 @@ def configuration_clearance(scene: Scene, configs) -> np.ndarray:
     return clearance.reshape(configs.shape[:-1])
 
 
-def verify(scene: Scene, solution, *, resolution: float | None = None) -> Verification:
-    """Check a solution's whole closed motion against the scene's polygons and walls.
+def arm_sweep(scene: Scene, delta) -> np.ndarray:
+    """(K,) world units: the most any arm point moves over each move of `delta` (K, n), the
+    bound sum_j |dtheta_j| R_j (R_j the length of the links from joint j outward)."""
+    reach = np.cumsum(scene.link_lengths[::-1])[::-1]
+    return np.abs(delta) @ reach
+
+
+def _clearances(scene: Scene, poses) -> np.ndarray:
+    """(T,) signed clearance of each pose (T, n), in batches of _CHUNK."""
+    out = np.empty(len(poses))
+    for start in range(0, len(poses), _CHUNK):
+        chunk = poses[start : start + _CHUNK]
+        out[start : start + _CHUNK] = _link_clearance(scene, forward_kinematics(scene, chunk)).min(
+            -1
+        )
+    return out
+
+
+class _Intervals(NamedTuple):
+    """Intervals of the moves, one row each: move index, end fractions, end clearances."""
+
+    move: np.ndarray  # (I,) int
+    lo: np.ndarray  # (I,) fraction of the move at the interval's start
+    hi: np.ndarray  # (I,) and at its end
+    c_lo: np.ndarray  # (I,) world units, clearance there
+    c_hi: np.ndarray
+
+
+def _bound(iv: _Intervals, sweep) -> np.ndarray:
+    """(I,) world units: the proven least clearance over each interval (the two ends' cones)."""
+    return 0.5 * (iv.c_lo + iv.c_hi - sweep[iv.move] * (iv.hi - iv.lo))
+
+
+def certify(scene: Scene, configs, *, resolution: float, tolerance: float, required: float = 0.0):
+    """Conservative advancement over the closed motion through `configs` (K, n).
+
+    Returns (intervals, the pose samples: (T,) move, (T,) fraction, (T,) clearance): every
+    interval's bound (`_bound`) clears `required` unless the arm moves at most `tolerance`
+    across it; the samples are every pose tested, the configurations themselves first.
+    """
+    delta = move_deltas(scene, configs)
+    sweep = arm_sweep(scene, delta)
+    _, move, frac = sample_motion(scene, configs, resolution)
+    c = _clearances(scene, configs[move] + frac[:, None] * delta[move])
+    # the end of move k is configuration k + 1: its clearance is that of move k + 1's first pose
+    firsts = np.flatnonzero(frac == 0.0)
+    c_next = np.roll(c[firsts], -1)
+    last = np.append(move[1:] != move[:-1], True)
+    iv = _Intervals(
+        move=move,
+        lo=frac,
+        hi=np.where(last, 1.0, np.append(frac[1:], 1.0)),
+        c_lo=c,
+        c_hi=np.where(last, c_next[move], np.append(c[1:], 0.0)),
+    )
+    samples = [(move, frac, c)]
+    while True:
+        # An interval with a penetrating end is proven to collide already: halving it would
+        # only measure how deep, at a cost that grows with the overlap.
+        split = (
+            (_bound(iv, sweep) <= required)
+            & (sweep[iv.move] * (iv.hi - iv.lo) > tolerance)
+            & (np.minimum(iv.c_lo, iv.c_hi) >= -tolerance)
+        )
+        if not split.any() or len(iv.move) + int(split.sum()) > _MAX_INTERVALS:
+            break
+        s = _Intervals(*(x[split] for x in iv))
+        mid = 0.5 * (s.lo + s.hi)
+        c_mid = _clearances(scene, configs[s.move] + mid[:, None] * delta[s.move])
+        samples.append((s.move, mid, c_mid))
+        keep = _Intervals(*(x[~split] for x in iv))
+        left = _Intervals(s.move, s.lo, mid, s.c_lo, c_mid)
+        right = _Intervals(s.move, mid, s.hi, c_mid, s.c_hi)
+        iv = _Intervals(*(np.concatenate(x) for x in zip(keep, left, right, strict=True)))
+    move, frac, c = (np.concatenate(x) for x in zip(*samples, strict=True))
+    return iv, sweep, (move, frac, c)
+
+
+def verify(
+    scene: Scene,
+    solution,
+    *,
+    resolution: float | None = None,
+    tolerance: float | None = None,
+) -> Verification:
+    """Check a solution's whole closed motion against the scene's polygons and walls, certified
+    over the continuum of every move (see the module's docstring).
 
     Args:
-      scene: the scene.
+      scene: the scene; its `clearance` is the clearance the motion must keep.
       solution: a Plan (0-based tour), a Result, or a mapping in the result file's layout.
-      resolution: the most any arm point may move between samples, world units; default
-        0.2% of the workspace size.
+      resolution: world units, the most any arm point moves between the first samples of a
+        move; default 0.2% of the workspace size. It sets the work, not what is proven.
+      tolerance: world units, the least arm motion across an interval that is still halved;
+        default 1e-5 of the workspace size. A motion that cannot be certified with intervals
+        this short is "touching", not "free".
     """
     tour, task, inter = solution_arrays(scene, solution)
     resolution = 0.002 * scene.size if resolution is None else float(resolution)
+    tolerance = 1e-5 * scene.size if tolerance is None else float(tolerance)
+    if not (resolution > 0 and tolerance > 0):
+        raise ValueError(f"resolution and tolerance must be > 0, got {resolution}, {tolerance}")
+    required = float(scene.clearance)
     configs = sequence(task, inter)
-    samples, move, frac = sample_motion(scene, configs, resolution)
-    worst, worst_at = math.inf, 0
-    for start in range(0, len(samples), _CHUNK):
-        chunk = samples[start : start + _CHUNK]
-        clearance = _link_clearance(scene, forward_kinematics(scene, chunk)).min(-1)
-        i = int(np.argmin(clearance))
-        if clearance[i] < worst:
-            worst, worst_at = float(clearance[i]), start + i
+    iv, sweep, (move, frac, c) = certify(
+        scene, configs, resolution=resolution, tolerance=tolerance, required=required
+    )
+    worst_at = int(np.argmin(c))
+    worst = float(c[worst_at])
+    certified = float(_bound(iv, sweep).min())
+    if worst < -tolerance:
+        status = "collides"
+    elif certified > required:
+        status = "free"
+    else:
+        status = "touching"
     tips = forward_kinematics(scene, task)[:, -1, :]
     errors = np.linalg.norm(tips - scene.tasks[tour], axis=-1)
     violations = []
@@ -212,14 +343,30 @@ def verify(scene: Scene, solution, *, resolution: float | None = None) -> Verifi
         bad = (configs < lo - LIMIT_TOLERANCE) | (configs > hi + LIMIT_TOLERANCE)
         violations = [(int(k), int(j), float(configs[k, j])) for k, j in np.argwhere(bad)]
     return Verification(
-        collision_free=bool(worst > 0.0),
+        collision_free=status == "free",
+        status=status,
         min_clearance=worst,
+        certified_clearance=certified,
+        required_clearance=required,
+        tolerance=tolerance,
         max_position_error=float(errors.max()),
         position_errors=tuple(float(e) for e in errors),
         joint_limit_violations=tuple(violations),
         worst_move=int(move[worst_at]),
         worst_fraction=float(frac[worst_at]),
-        num_samples=len(samples),
+        num_samples=len(c),
+    )
+
+
+def verdict(check: Verification) -> str:
+    """What a check that is not free found, as a phrase for a one-line message."""
+    where = f"move {check.worst_move + 1}, {check.worst_fraction:.3f} along it"
+    if check.status == "collides":
+        return f"collides (exact check: min clearance {check.min_clearance:.4g} at {where})"
+    return (
+        f"cannot be certified clear (exact check: certified clearance "
+        f"{check.certified_clearance:.4g}, required {check.required_clearance:.4g}; min "
+        f"clearance {check.min_clearance:.4g} at {where})"
     )
 
 

@@ -93,12 +93,12 @@ def _solve(args) -> int:
     _print_summary(r)
     if not r.collision_free:
         print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
+        from jaxbump.model.checker import verdict
         from jaxbump.tools.reachability import blocked_summary
 
-        v = sol.verification
         print(
-            f"jaxbump: {r.scene}: the best plan found collides (exact check: min clearance "
-            f"{v.min_clearance:.4g} at move {v.worst_move + 1}); {blocked_summary(scene)}; "
+            f"jaxbump: {r.scene}: the best plan found {verdict(sol.verification)}; "
+            f"{blocked_summary(scene)}; "
             "result.json is marked collision_free false and no trajectory.csv was written",
             file=sys.stderr,
         )
@@ -183,9 +183,13 @@ def _verify(args) -> int:
     if args.json:
         print(json.dumps(check.as_dict()))
     else:
-        print(f"collision_free: {check.collision_free}")
+        print(f"collision_free: {check.collision_free} ({check.status})")
         print(
-            f"min_clearance: {check.min_clearance:.6g} (move {check.worst_move}, "
+            f"certified_clearance: {check.certified_clearance:.6g} (required "
+            f"{check.required_clearance:g}, tolerance {check.tolerance:.3g})"
+        )
+        print(
+            f"min_clearance: {check.min_clearance:.6g} (move {check.worst_move + 1}, "
             f"fraction {check.worst_fraction:.3f})"
         )
         print(f"max_position_error: {check.max_position_error:.6g}")
@@ -209,14 +213,12 @@ def _export(args) -> int:
         raise ExportError("--rate must be > 0")
     if not args.dwell >= 0:
         raise ExportError("--dwell must be >= 0")
-    from jaxbump.model.checker import POSITION_TOLERANCE, missed_tasks, verify
+    from jaxbump.model.checker import POSITION_TOLERANCE, missed_tasks, verdict, verify
 
     check = verify(scene, result)  # the exact checker decides, not the file's own flag
     if not check.collision_free and not args.force:
         raise CollidingPlan(
-            f"{args.result}: the plan collides (exact check: min clearance "
-            f"{check.min_clearance:.4g} at move {check.worst_move + 1}); nothing written "
-            "(--force exports it anyway)"
+            f"{args.result}: the plan {verdict(check)}; nothing written (--force exports it anyway)"
         )
     missed = missed_tasks(scene, result, check)
     if missed and not args.force:

@@ -186,6 +186,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "joint_limits": (joint_limits, [0.0, TWO_PI]),
         "continuous": (boolean, False),
         "link_width": (number(0.0), 0.0),
+        "clearance": (number(0.0), 0.0),
     },
     "obstacle": {"polygon": (polygon, REQUIRED)},  # array of tables
     "task": {"point": (vector(2), REQUIRED)},  # array of tables
@@ -257,6 +258,7 @@ class Scene:
     joint_limits: np.ndarray
     continuous: bool
     link_width: float
+    clearance: float
     obstacles: tuple[np.ndarray, ...]
     tasks: np.ndarray
     grid: int
@@ -279,6 +281,12 @@ class Scene:
     def to_unit(self, points):
         """World points (..., 2) to the unit square of the bump surface."""
         return (np.asarray(points, float) - self.origin) / self.size
+
+    @property
+    def margin(self) -> float:
+        """World units a link's axis must keep from every obstacle and wall: half the link
+        width plus the required clearance."""
+        return 0.5 * self.link_width + self.clearance
 
     def reach(self) -> tuple[float, float]:
         """Inner and outer radius of the annulus the tip can reach (joint limits ignored)."""
@@ -486,6 +494,7 @@ def _build(doc: dict, source: str) -> Scene:
         joint_limits=_joint_limits(robot["joint_limits"], n, failer("robot.joint_limits")),
         continuous=robot["continuous"],
         link_width=robot["link_width"],
+        clearance=robot["clearance"],
         obstacles=tuple(obstacles),
         tasks=np.array(tasks, float),
         grid=surface["grid"],
@@ -512,7 +521,7 @@ def _per_joint(value, n, fail):
 def _check_geometry(scene: Scene, failer):
     """Checks that relate keys to each other: where the base and the task points may lie."""
     lo, hi = scene.origin, scene.origin + scene.size
-    half = 0.5 * scene.link_width
+    half = scene.margin
     if np.any(scene.base < lo) or np.any(scene.base > hi):
         failer("robot.base")(f"{scene.base.tolist()} lies outside the workspace square")
     for k, poly in enumerate(scene.obstacles):
@@ -532,7 +541,8 @@ def _check_geometry(scene: Scene, failer):
             inside = geometry.point_in_polygon(p, poly)
             dist = float(geometry.polygon_boundary_distance(p, poly))
             if inside or dist <= half:
-                where = "inside" if inside else "within link_width/2 of"
+                keep = "link_width/2 + clearance" if scene.clearance else "link_width/2"
+                where = "inside" if inside else f"within {keep} of"
                 fail(f"{p.tolist()} lies {where} obstacle[{k}]")
         r = float(np.linalg.norm(p - scene.base))
         if r > outer + 1e-12 or r < inner - 1e-12:

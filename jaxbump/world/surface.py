@@ -168,11 +168,12 @@ def z_values(scene) -> np.ndarray:
     (`cover_holes`): wherever a point of an obstacle would see no raised control point, its
     nearest grid point is raised, so S_z > 0 at every point of every obstacle and the rest of
     the surface is as the paper's rule makes it.
-    With link_width w > 0 the obstacles are grown by w / 2 and the walls moved in by w / 2, so that
-    the optimizer, which sees the arm as a polyline, sees the capsule's clearance.
+    With a margin m = link_width / 2 + clearance > 0 (`Scene.margin`) the obstacles are grown by
+    m and the walls moved in by m, so that the optimizer, which sees the arm as a polyline, sees
+    the capsule's extent and the clearance the motion must keep.
     """
     pts = grid_points(scene.origin, scene.size, scene.grid)
-    half = 0.5 * scene.link_width
+    half = scene.margin
     inside = np.zeros(pts.shape[:2], bool)
     for poly in scene.obstacles:
         inside |= geometry.point_in_polygon(pts, poly)
