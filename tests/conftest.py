@@ -93,6 +93,38 @@ LONGEST_FIRST = (
 )
 
 
+# The only skips the suite accepts: a test of an optional extra's feature where that extra is not
+# installed (pytest.importorskip of one of these modules). Any other skip fails the run, so that a
+# skip cannot hide the regression its test guards; `bash .ci/run` installs every extra, so there
+# it skips nothing.
+OPTIONAL_MODULES = {
+    "numba": "bench",
+    "dask.distributed": "dask",
+    "mkdocstrings": "docs",
+    "nbformat": "test",
+    "nbclient": "test",
+}
+_SKIPS: list[str] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        allowed = any(f"could not import '{m}'" in reason for m in OPTIONAL_MODULES)
+        if not allowed:
+            _SKIPS.append(f"{report.nodeid}: {reason}")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _SKIPS and not hasattr(session.config, "workerinput"):  # the controller's account
+        session.config.pluginmanager.get_plugin("terminalreporter").write_line(
+            "skipped for a reason other than a missing optional extra:\n  " + "\n  ".join(_SKIPS),
+            red=True,
+        )
+        if session.exitstatus == 0:
+            session.exitstatus = 1
+
+
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: within a file

@@ -117,7 +117,8 @@ def test_cli_no_cache_and_the_cache_command(tmp_path):
 
 
 def test_jaxs_own_cache_and_ours_read_each_others_entries(tmp_path):
-    lru_cache = pytest.importorskip("jax._src.lru_cache")
+    from jax._src import lru_cache  # in every JAX the package supports (>= 0.4.36)
+
     theirs = lru_cache.LRUCache(str(tmp_path), max_size=1 << 20)
     ours = cache.SharedDirectoryCache(tmp_path)
     theirs.put("a", b"from jax")

@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -37,25 +36,31 @@ def _result(path):
     return data
 
 
+# The solve kills itself (SIGKILL) the moment its first checkpoint is complete: a kill at that
+# point of the run on any machine, however fast, with no race against a watching process.
+KILL_AFTER_FIRST_CHECKPOINT = """
+import os, signal, sys
+from jaxbump.search import checkpoint
+real = checkpoint.save
+def save(*args, **kwargs):
+    real(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGKILL)
+checkpoint.save = save
+from jaxbump.tools.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 @pytest.fixture(scope="module")
 def killed(configs, tmp_path_factory):
     """A solve of scene 1 killed (SIGKILL) right after its first checkpoint; its folder."""
     root = tmp_path_factory.mktemp("killed")
     ck = root / "ck"
     scene, _ = small_scene(root, "scene1")
-    cmd = [sys.executable, "-m", "jaxbump.tools.cli", "solve", str(scene)]
+    cmd = [sys.executable, "-c", KILL_AFTER_FIRST_CHECKPOINT, "solve", str(scene)]
     cmd += ["--out", str(root / "never"), "--checkpoint", str(ck), "--checkpoint-every", "1"]
-    log = root / "stderr.txt"
-    with open(log, "wb") as err:
-        proc = subprocess.Popen(cmd + FLAGS, stdout=subprocess.DEVNULL, stderr=err)
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline and proc.poll() is None:
-            if ck.is_dir() and any(p.suffix == ".json" for p in ck.iterdir()):
-                proc.send_signal(signal.SIGKILL)
-                break
-            time.sleep(0.01)
-        proc.wait()
-    assert proc.returncode == -signal.SIGKILL, log.read_text()[-2000:]
+    done = subprocess.run(cmd + FLAGS, capture_output=True, text=True, timeout=600)
+    assert done.returncode == -signal.SIGKILL, done.stderr[-2000:]
     assert not (root / "never" / "result.json").exists()
     return ck
 

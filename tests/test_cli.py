@@ -2,8 +2,10 @@ import json
 import subprocess
 import sys
 
+from collision_oracle import collides
 from conftest import small_scene
 
+from jaxbump import load_scene
 from jaxbump.tools.cli import main
 
 
@@ -35,8 +37,9 @@ def test_solve_verify_and_errors(configs, tmp_path, capsys):
     capsys.readouterr()
     code = main(["verify", str(configs / "scene1.toml"), str(out / "result.json"), "--json"])
     check = json.loads(capsys.readouterr().out)
-    assert check["collision_free"] == doc["collision_free"]
-    assert code == (0 if doc["collision_free"] else 1)
+    # the pinned test's solve of scene 1 is collision-free, and shapely agrees
+    assert doc["collision_free"] is True and check["status"] == "free" and code == 0
+    assert not collides(load_scene(scene), doc, max_step=1e-3)
 
 
 def test_scene_error_exits_2_without_traceback(tmp_path):

@@ -2,6 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from collision_oracle import collides
 from conftest import SMALL, small_config
 
 from jaxbump import load_scene, solve
@@ -164,9 +165,11 @@ def test_solve_small_end_to_end(scene1):
     sol = solve(scene1, seed=0, **SMALL, runs=2)
     r = sol.result
     assert sorted(r.tour) == [1, 2, 3]
-    check = verify(scene1, r)
-    assert check.collision_free == r.collision_free
-    assert check.max_position_error == pytest.approx(r.max_position_error)
+    # the pinned test's solve of scene 1 is collision-free: by the result, the exact checker and
+    # shapely, which shares no code with it
+    assert r.collision_free and verify(scene1, r).status == "free"
+    assert not collides(scene1, r.to_dict(), max_step=1e-3)
+    assert verify(scene1, r).max_position_error == pytest.approx(r.max_position_error)
     assert r.max_position_error < 0.01 * scene1.size
     assert r.evaluations == SMALL["population"] * (r.generations + 2)
     assert len(sol.history.best_energy) == r.generations

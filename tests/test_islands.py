@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from collision_oracle import collides
 
 from jaxbump import load_result, load_scene, verify
 from jaxbump.evolution import ga, islands
@@ -179,7 +180,8 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
     for name in ("global", "islands"):
         result = load_result(tmp_path / name / "result.json")
         check = verify(scene, result)
-        assert check.collision_free == result.collision_free
+        assert result.collision_free and check.status == "free"
+        assert not collides(scene, result.to_dict(), max_step=1e-3)  # shapely agrees
         assert check.max_position_error == pytest.approx(result.max_position_error)
         assert result.max_position_error < 0.01 * scene.size
         assert sorted(result.tour) == [1, 2, 3]

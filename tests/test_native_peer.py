@@ -16,6 +16,9 @@ from jaxbump.world.scene import load_scene
 pytest.importorskip("numba")
 from jaxbump.tools import native_peer  # noqa: E402  (after the importorskip
 
+# fixed seeds of the random populations, one a scene
+SEEDS = {"scene1": 11, "scene3": 13, "continuous": 17}
+
 
 @pytest.mark.parametrize("name", ["scene1", "scene3", "continuous"])
 @pytest.mark.parametrize("encoding", ["paper", "keyed"])
@@ -23,7 +26,7 @@ from jaxbump.tools import native_peer  # noqa: E402  (after the importorskip
 def test_native_peer_equals_jax_search_energy(configs, name, encoding, motion_samples):
     scene = peer_scene(configs, name)
     tour, task, inter = numpy_peer.random_population(
-        numpy_peer.Peer(scene), 64, scene.intermediate, encoding, seed=hash(name) % 997
+        numpy_peer.Peer(scene), 64, scene.intermediate, encoding, seed=SEEDS[name]
     )
     config = ga.GAConfig(
         population=64,

@@ -64,6 +64,10 @@ def peer_scene(configs, name):
     return load_scene(configs / f"{name}.toml")
 
 
+# fixed seeds of the random populations, one a scene (the keyed encoding's one more)
+SEEDS = {"scene1": 101, "scene2": 103, "scene3": 107, "continuous": 109}
+
+
 @pytest.mark.parametrize("name", ["scene1", "scene3", "continuous"])
 @pytest.mark.parametrize("encoding", ["paper", "keyed"])
 @pytest.mark.parametrize("motion_samples", [0, 3])
@@ -71,7 +75,7 @@ def test_jax_search_energy_equals_numpy_peer(configs, name, encoding, motion_sam
     scene = peer_scene(configs, name)
     peer = numpy_peer.Peer(scene)
     tour, task, inter = numpy_peer.random_population(
-        peer, 64, scene.intermediate, encoding, seed=hash((name, encoding)) % 1000
+        peer, 64, scene.intermediate, encoding, seed=SEEDS[name] + (encoding == "keyed")
     )
     config = ga.GAConfig(
         population=64,

@@ -152,8 +152,8 @@ def test_exact_checker_guards_acceptance(configs, monkeypatch):
     kwargs = dict(seed=0, **SMALL, variant="ga+refine")  # the pinned test's GA of scene 1
     sol = solver.solve(scene, **kwargs)
     assert sol.ga_result is not None and sol.result.variant == "ga+refine"
-    if not sol.ga_result.collision_free:
-        pytest.skip("the GA found no collision-free plan at this size")
+    # the pinned test's GA of scene 1 ends collision-free; this guard test needs it to
+    assert sol.ga_result.collision_free
     monkeypatch.setattr(solver, "verify", verify_refusing_refined)
     monkeypatch.setattr(solver, "choose", choose_then_refuse)
     guarded = solver.solve(scene, **kwargs)

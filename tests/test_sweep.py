@@ -6,6 +6,7 @@ import csv
 import jax
 import numpy as np
 import pytest
+from collision_oracle import collides
 from conftest import SWEEP_GA
 
 from jaxbump import load_result, load_scene, verify
@@ -43,8 +44,9 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
     scene = load_scene(configs / "scene1.toml")
     for r in rows:
         result = load_result(tmp_path / "out" / r["result"])
-        check = verify(scene, result)  # the exact checker agrees with the row
-        assert check.collision_free == (r["feasible"] == "True")
+        check = verify(scene, result)
+        # the row's flag against shapely (collision_oracle), which shares no code with the checker
+        assert (r["feasible"] == "True") == (not collides(scene, result.to_dict(), 1e-3))
         assert abs(check.max_position_error - float(r["max_position_error"])) < 1e-9
         assert "-".join(map(str, result.tour)) == r["tour"]
         assert float(r["cycle_time"]) == result.cycle_time

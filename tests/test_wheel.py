@@ -13,6 +13,8 @@ import zipfile
 import pytest
 from conftest import ROOT, small_scene
 
+import jaxbump
+
 pytestmark = pytest.mark.slow
 
 
@@ -55,16 +57,16 @@ def test_the_wheel_installs_and_runs_without_the_source_tree(tmp_path):
     )
     assert where.strip().startswith(str(env_dir)), where
     version = run([bin_dir / "jaxbump", "--version"], work, env=env)
-    assert version.strip() == "jaxbump 0.1.0"
+    assert version.strip() == f"jaxbump {jaxbump.__version__}"
 
     # scenes are the user's input, not package data: a copy of scene 1 for the suite's small
     # solve (conftest.small_scene), whose programs the cache holds from the pinned test
     scene, small = small_scene(tmp_path, "scene1")
     solve = [bin_dir / "jaxbump", "solve", str(scene), "--out", "out", "--quiet", *small]
-    run(solve, work, env=env, codes=(0, 3))  # 3: this short a run may end on a colliding plan
+    run(solve, work, env=env)  # exit 0: the same solve as test_cli's, collision-free
     result = json.loads((work / "out" / "result.json").read_text())
     assert len(result["tour"]) == 3 and result["cycle_time"] > 0
-    assert (work / "out" / "trajectory.csv").exists() == result["collision_free"]
+    assert result["collision_free"] is True and (work / "out" / "trajectory.csv").exists()
 
     # the compiled init and chunk of 25 generations of the pinned test's solve (the cache)
     bench = ["bench", str(scene), "--population", "16", "--generations", "25", "--repeats", "1"]
