@@ -283,17 +283,40 @@ def _compare(args) -> int:
 def _sweep(args) -> int:
     from jaxbump.tools.sweep import load_spec, summary, sweep
 
+    address = args.dask or args.cluster
+    if address:
+        from jaxbump.tools import dask_sweep
+
+        # from the address text alone, before anything is read, connected or printed
+        if dask_sweep.check_address(address, insecure=args.insecure) == "tls":
+            security = dask_sweep.tls_security(args.tls_ca_file, args.tls_cert, args.tls_key)
+        elif args.tls_ca_file or args.tls_cert or args.tls_key:
+            raise SweepError(f"--dask {address}: --tls-* options are for a tls:// address")
+        else:
+            security = None
+    elif args.insecure or args.tls_ca_file or args.tls_cert or args.tls_key:
+        raise SweepError("--insecure and --tls-* options are for a --dask address")
     spec = load_spec(args.spec)
     if args.batch is not None:
         spec = spec._replace(batch=args.batch)
     failures = []
     if args.cluster and not args.dask:
         print("jaxbump: --cluster is deprecated, use --dask", file=sys.stderr)
-        args.dask = args.cluster
-    if args.dask:
-        from jaxbump.tools.dask_sweep import FAILED_FILE, sweep_on_dask
-
-        rows, failures = sweep_on_dask(spec, args.out, args.dask, progress=not args.quiet)
+    if address and args.insecure and not dask_sweep.is_loopback(dask_sweep.host_of(address)):
+        print(
+            f"jaxbump: warning: {address} is plain TCP (--insecure): anyone who reaches it can "
+            "run code on its workers",
+            file=sys.stderr,
+        )
+    if address:
+        rows, failures = dask_sweep.sweep_on_dask(
+            spec,
+            args.out,
+            address,
+            progress=not args.quiet,
+            security=security,
+            insecure=args.insecure,
+        )
     else:
         rows = sweep(spec, args.out, progress=not args.quiet)
     head = ("scene", "pc", "pm", "sigma", "feasible", "median tc", "best tc")
@@ -313,7 +336,7 @@ def _sweep(args) -> int:
     if failures:
         print(
             f"jaxbump: {len(failures)} batch(es) failed, their rows are missing "
-            f"(listed in {Path(args.out) / FAILED_FILE})",
+            f"(listed in {Path(args.out) / dask_sweep.FAILED_FILE})",
             file=sys.stderr,
         )
         return 1
@@ -459,10 +482,22 @@ def _add_sweep(sub) -> None:
     p.add_argument(
         "--dask",
         metavar="ADDRESS",
-        help="run the batches on Dask: local:K (K local worker processes) or a scheduler "
-        "address tcp://HOST:PORT (extra `dask`)",
+        help="run the batches on Dask (extra `dask`): local:K (K local worker processes, "
+        "mutual TLS with throwaway credentials), a scheduler tls://HOST:PORT (with --tls-*), "
+        "or a plain tcp:// scheduler on this machine's loopback",
     )
     p.add_argument("--cluster", metavar="ADDRESS", help="deprecated name of --dask")
+    p.add_argument("--tls-ca-file", metavar="PEM", help="the cluster's CA certificate (tls://)")
+    p.add_argument("--tls-cert", metavar="PEM", help="this client's certificate (tls://)")
+    p.add_argument(
+        "--tls-key", metavar="PEM", help="this client's key, unless it is in the --tls-cert file"
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="allow a plain tcp:// scheduler beyond loopback (unauthenticated, unencrypted: "
+        "anyone who reaches it can run code on its workers)",
+    )
     p.add_argument(
         "--batch",
         type=int,

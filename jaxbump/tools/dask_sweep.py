@@ -16,10 +16,18 @@ scheduler's `distributed.scheduler.allowed-failures`), and a task that raises is
 (`retries`). That is all a batch farm needs; Ray's actors and object store would go unused.
 
 - ``local:K`` starts a local cluster of K worker processes (one thread each) on loopback, with
-  a worker death allowed once per batch, and closes it at the end.
-- anything else is a scheduler address (``tcp://host:8786``); its workers need jaxbump
-  installed (``pip install "jaxbump[dask]"``), of the same version. Its own
-  `allowed-failures` setting applies (Dask's default: 3).
+  a worker death allowed once per batch, and closes it at the end. It speaks mutual TLS with
+  throwaway credentials (`distributed.Security.temporary`), so that no other user of this
+  machine can submit to it.
+- ``tls://host:8786`` is a scheduler that speaks mutual TLS: the client presents a certificate
+  signed by the cluster's CA (--tls-ca-file, --tls-cert, --tls-key, or Dask's
+  ``distributed.comm.tls`` configuration) and accepts only a scheduler whose certificate that
+  CA signed. Its workers need jaxbump installed (``pip install "jaxbump[dask]"``), of the same
+  version. Its own `allowed-failures` setting applies (Dask's default: 3).
+- ``tcp://host:8786`` is plain: unauthenticated and unencrypted, so anyone who reaches the port
+  runs code on the workers (a scheduler runs the pickled functions its clients send). It is
+  accepted for a loopback literal (localhost, 127.0.0.0/8, ::1) and refused elsewhere, from the
+  address text alone and before any connection, unless --insecure is given.
 
 A batch whose worker dies is retried elsewhere; one that raises is retried once; one that fails
 twice is reported (one line each on stderr, and DIR/failed.json) and the other batches' rows
@@ -28,6 +36,7 @@ are kept. Progress is per batch.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import logging
 from pathlib import Path
@@ -42,6 +51,11 @@ from jaxbump.tools.sweep import SweepError, SweepSpec
 RETRIES = 1
 ALLOWED_FAILURES = 1
 FAILED_FILE = "failed.json"
+# Address schemes: encrypted and authenticated (mutual TLS), and plain.
+ENCRYPTED = ("tls", "wss")
+PLAIN = ("tcp", "ws")
+# The client's credentials, named as `dask scheduler` and `dask worker` name theirs.
+TLS_FLAGS = ("--tls-ca-file", "--tls-cert", "--tls-key")
 
 
 class BatchFailure(NamedTuple):
@@ -59,26 +73,117 @@ def _dask():
     return dask, distributed
 
 
-def connect(address: str, timeout: str = "10s"):
-    """(Client, owned cluster or None) for ADDRESS: ``local:K`` or a scheduler address.
-    Raises SweepError with one line for a malformed address or a scheduler not reached."""
-    dask, distributed = _dask()
+def host_of(address: str) -> str:
+    """The host part of a scheduler address's text: [v6]:port, host:port or host after the
+    scheme (if any)."""
+    rest = address.partition("://")[2] if "://" in address else address
+    if rest.startswith("["):
+        return rest[1 : rest.find("]")] if "]" in rest else rest[1:]
+    if rest.count(":") > 1:  # a bare IPv6 literal, no port
+        return rest
+    return rest.split(":", 1)[0]
+
+
+def is_loopback(host: str) -> bool:
+    """Whether HOST is a loopback literal: localhost, 127.0.0.0/8 or ::1. Decided from the text
+    alone: a name is never resolved, so that a name that resolves to loopback here (or is made
+    to) is still treated as the other machine it may be elsewhere."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_address(address: str, *, insecure: bool = False) -> str:
+    """The kind of ADDRESS, "local", "tls" or "tcp", from its text alone (no name resolved, no
+    socket opened). Raises SweepError with one line for a malformed address, a scheme Dask
+    sweeps do not use, or a plain (unauthenticated, unencrypted) address beyond this machine
+    without INSECURE: a Dask scheduler runs the pickled functions any client sends it, so
+    whoever reaches a plain port can run code on every worker."""
     if address.startswith("local:"):
         text = address.removeprefix("local:")
         if not text.isdigit() or int(text) < 1:
             raise SweepError(f"--dask {address}: expected local:K with K >= 1 workers")
+        return "local"
+    scheme, sep, rest = address.partition("://")
+    if not sep:  # host:port, Dask's default scheme
+        scheme, rest = "tcp", address
+    scheme = scheme.lower()
+    host = host_of(rest)
+    if not host:
+        raise SweepError(f"--dask {address}: expected local:K, tls://HOST:PORT or tcp://HOST:PORT")
+    if scheme in ENCRYPTED:
+        return "tls"
+    if scheme not in PLAIN:
+        raise SweepError(
+            f"--dask {address}: unsupported scheme {scheme}://, expected tls:// (or tcp:// on "
+            "this machine)"
+        )
+    if not insecure and not is_loopback(host):
+        raise SweepError(
+            f"--dask {address}: refused: plain {scheme}:// is unauthenticated and unencrypted, "
+            "and anyone who reaches that scheduler can run code on its workers; use tls:// with "
+            "--tls-ca-file/--tls-cert/--tls-key, or --insecure on a network you trust"
+        )
+    return "tcp"
+
+
+def tls_security(ca=None, cert=None, key=None):
+    """A client's mutual-TLS `distributed.Security` from the CA, certificate and key files
+    given, each falling back to Dask's own configuration (distributed.comm.tls.ca-file,
+    .client.cert, .client.key). Raises SweepError when the CA or the certificate is missing."""
+    _, distributed = _dask()
+    given = {"tls_ca_file": ca, "tls_client_cert": cert, "tls_client_key": key}
+    for path, flag in zip(given.values(), TLS_FLAGS, strict=True):
+        if path is not None and not Path(path).is_file():
+            raise SweepError(f"{flag} {path}: no such file")
+    security = distributed.Security(
+        require_encryption=True, **{k: str(v) for k, v in given.items() if v is not None}
+    )
+    if not security.tls_ca_file or not security.tls_client_cert:
+        raise SweepError(
+            "a tls:// scheduler needs --tls-ca-file and --tls-cert (and --tls-key unless the key "
+            "is in the certificate file), or Dask's distributed.comm.tls configuration"
+        )
+    return security
+
+
+def connect(address: str, timeout: str = "10s", *, security=None, insecure: bool = False):
+    """(Client, owned cluster or None) for ADDRESS: ``local:K`` (a loopback cluster with
+    temporary mutual-TLS credentials), ``tls://HOST:PORT`` (SECURITY, or `tls_security()` from
+    Dask's configuration) or a plain ``tcp://`` address on this machine (beyond it only with
+    INSECURE, see `check_address`). Raises SweepError with one line for a refused or
+    malformed address or a scheduler not reached."""
+    kind = check_address(address, insecure=insecure)
+    dask, distributed = _dask()
+    if kind == "local":
+        try:
+            credentials = distributed.Security.temporary()
+        except ImportError:
+            raise SweepError(
+                f"--dask {address}: its TLS credentials need `cryptography`: "
+                "pip install 'jaxbump[dask]'"
+            ) from None
         with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
             cluster = distributed.LocalCluster(
-                n_workers=int(text),
+                n_workers=int(address.removeprefix("local:")),
                 threads_per_worker=1,
                 processes=True,
+                protocol="tls://",
+                security=credentials,
                 host="127.0.0.1",
                 dashboard_address=None,
                 silence_logs=logging.ERROR,
             )
         return distributed.Client(cluster), cluster
+    if kind == "tls":
+        security = security if security is not None else tls_security()
+    elif security is not None:
+        raise SweepError(f"--dask {address}: TLS credentials are for a tls:// address")
     try:
-        return distributed.Client(address, timeout=timeout), None
+        return distributed.Client(address, timeout=timeout, security=security), None
     except (OSError, TimeoutError, ValueError) as err:
         raise SweepError(f"--dask {address}: cannot reach the scheduler: {err}") from None
 
@@ -96,16 +201,26 @@ def _one_line(err: BaseException) -> str:
 
 
 def sweep_on_dask(
-    spec: SweepSpec, out, cluster, *, progress: bool = False, chunk: int = 25
+    spec: SweepSpec,
+    out,
+    cluster,
+    *,
+    progress: bool = False,
+    chunk: int = 25,
+    security=None,
+    insecure: bool = False,
 ) -> tuple[list[dict], list[BatchFailure]]:
-    """Run a sweep's batches on a Dask cluster (an address, see `connect`, or a Client) and
-    write out/ as `sweep.sweep` does, plus out/failed.json when a batch failed twice.
-    Returns (the rows of sweep.csv, the failed batches)."""
+    """Run a sweep's batches on a Dask cluster (an address, see `connect`, with its SECURITY
+    and INSECURE; or a Client) and write out/ as `sweep.sweep` does, plus out/failed.json when
+    a batch failed twice. Returns (the rows of sweep.csv, the failed batches)."""
     _, distributed = _dask()
     out = Path(out)
     groups = sweep_lib.batches(spec)
     own_client = isinstance(cluster, str)  # else the caller's Client, left open
-    client, owned = connect(cluster) if own_client else (cluster, None)
+    if own_client:
+        client, owned = connect(cluster, security=security, insecure=insecure)
+    else:
+        client, owned = cluster, None
     bar = None
     if progress:
         from tqdm.auto import tqdm
