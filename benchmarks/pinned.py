@@ -12,9 +12,10 @@ it exits 1 on any difference. --small: the test suite's settings (SMALL, a popul
 still run); without it, the scenes' own defaults (`jaxbump solve`), about 1-2 min a solve on
 2 cores.
 
-tests/test_pinned.py checks tests/data/pinned_small.json (--small, seeds 0-2) with `check`;
-benchmarks/pinned_default.json holds the default settings' documents, seeds 0-2: `python
-benchmarks/pinned.py --check
+tests/data/pinned_small.json holds the --small documents of seeds 0-2 (tests/test_pinned.py
+holds the suite's solves to tolerances of them on any machine; this script compares every bit,
+in the environment they were pinned in); benchmarks/pinned_default.json holds the default
+settings' documents, seeds 0-2: `python benchmarks/pinned.py --check
 benchmarks/pinned_default.json` takes about 10-15 min on 2 cores.
 """
 
