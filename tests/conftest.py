@@ -77,6 +77,7 @@ LONGEST_FIRST = (
     "test_ga.py",
     "test_refine.py",
     "test_cluster.py",
+    "test_roadmap.py",
     "test_notebook_02.py",
     "test_sweep.py",
     "test_constraint.py",

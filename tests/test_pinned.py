@@ -4,8 +4,9 @@ those pinned in tests/data/pinned_small.json, all computed here, independently o
 own figures.
 
 These are tolerances, so they hold on any machine and for any release of the dependencies; an
-improvement passes, a regression of more than 2% of a scene's best or median fails. The bit-for-bit comparison
-of every key, for a change that should change no result, is benchmarks/pinned.py (by hand):
+improvement passes, a regression of more than 2% of a scene's best or median fails. The
+bit-for-bit comparison of every key, for a change that should change no result, is
+benchmarks/pinned.py (by hand):
 
     python benchmarks/pinned.py --check tests/data/pinned_small.json
 """

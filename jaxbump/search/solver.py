@@ -21,6 +21,7 @@ from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
 from jaxbump.model.checker import Verification, verify
 from jaxbump.search import checkpoint as checkpoint_lib
+from jaxbump.search import discrete
 from jaxbump.search import history as history_lib
 from jaxbump.search import pool as cand
 from jaxbump.search import runs as runs_lib
@@ -127,10 +128,21 @@ def _tour_ids(scene: Scene, tour):
 
 
 def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
-    """Every run's candidates, the DP's and fold plans for the best (cluster-seeded runs), the
-    fastest refined."""
+    """Every run's candidates, the roadmap's plans ([ga] roadmap > 0, the tour not fixed), the
+    DP's and fold plans for the best (cluster-seeded runs), the fastest refined."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
+    if s.roadmap and j.tour is None:
+        found = discrete.discrete_plans(
+            jax.random.fold_in(runs.key, 3000), j.scene, problem, discrete.settings_of(s)
+        )
+        if found.times.size:
+            plans = discrete.in_encoding(problem, found.plans, config.encoding)
+            if s.refine_pool:  # refined apart: the pool's refinement ranks by the surface's
+                # violation, which a certified plan close to an obstacle's bump can still show
+                steps = cand.pool_refine_steps(s)
+                plans = cand.refine_pool(problem, config, plans, found.times.size, steps)
+            pool = cand.joined(pool, plans)
     if s.refine_pool and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
     if s.refine_pool:

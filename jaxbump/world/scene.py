@@ -226,6 +226,17 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "euclidean_start": (boolean, None),
         "cluster_seed": (integer(0, 4096), None),
         "refine_pool": (integer(0, 4096), None),
+        # The configuration roadmap (jaxbump.search.discrete): its plans join the candidates.
+        "roadmap": (integer(0, 1024), 0),
+        "roadmap_vias": (integer(0, 100_000), 800),
+        "roadmap_oversample": (integer(1, 64), 8),
+        "roadmap_via_sigma": (number(0.0, 10.0), 0.3),
+        "roadmap_edge_samples": (integer(8, 4096), 64),
+        "roadmap_enumerate": (integer(1, 10_000_000), 20_000),
+        "roadmap_tour_population": (integer(2, 100_000), 256),
+        "roadmap_tour_generations": (integer(1, 100_000), 60),
+        "roadmap_tour_inversion": (number(0.0, 1.0), 0.3),
+        "roadmap_plans": (integer(1, 1024), 8),
         # The gradient-refined variants (jaxbump.refine; docs/algorithm.md, "Variants").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),

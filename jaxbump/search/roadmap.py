@@ -1,0 +1,274 @@
+"""The configuration roadmap: IK candidates at every task point, collision-free via
+configurations, and every straight joint-space edge between them certified free in JAX.
+
+A plan is a closed sequence of configurations joined by straight joint-space moves (eq. 6
+times them). So the plans a roadmap can express are its node sequences: one candidate per task
+point, at most r vias between two of them (the scene's `intermediate`). This module builds the
+nodes and the edges, once per scene, in compiled batches; `jaxbump.search.legs` turns them into
+a leg table and `jaxbump.search.tours` into cycles.
+
+- **Task candidates** (`task_candidates`): `oversample` x K IK solutions a task point (proximal
+  joints uniform in their limits, the last two solved analytically, both elbow branches),
+  those that are free kept, thinned to K by farthest-point sampling in the eq. 6 metric, so
+  that every posture family and both sides of every joint limit keep a representative.
+- **Vias** (`vias`): half uniform in the joint limits, half near obstacles (the Gaussian
+  sampler: a free configuration whose Gaussian neighbour is not), all free.
+- **Edges** (`edge_table`): each straight move between two nodes, sampled at S + 1 poses.
+  Along a move with displacement dtheta no arm point moves more than
+  sweep = sum_j |dtheta_j| R_j (R_j the reach beyond joint j), and the clearance is
+  1-Lipschitz in the arm's points, so between samples i and i + 1 the clearance is at least
+  (c_i + c_{i+1} - sweep / S) / 2: an edge is free when every such bound clears the required
+  clearance (the same certificate as the exact checker's, `jaxbump.model.checker`, at a fixed
+  S). An edge that cannot be certified is absent, never assumed free.
+
+Geometry is exact (segments or capsules against the obstacle polygons and the walls, in the
+unit square, float32 with a margin); the bump surface plays no part. The exact checker
+(float64) still judges the plan the search returns.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbump.model import kinematics, objective
+from jaxbump.model.chromosome import REACH_TOLERANCE, in_limits
+from jaxbump.search.cluster import ik_samples
+from jaxbump.world.problem import Problem
+from jaxbump.world.scene import Scene
+
+# Unit-square lengths added to the required clearance: float32 rounding of a clearance near 1
+# is ~1e-7; the float64 checker then never finds a certified edge below the requirement.
+FLOAT32_MARGIN = 1e-5
+
+
+class Obstacles(NamedTuple):
+    """The scene's exact geometry in the unit square, as arrays for traced code.
+
+    start, end: (E, 2) the obstacle polygons' edges.
+    member:     (P, E) float32, 1 where edge e belongs to polygon p (for the even-odd test).
+    half_width: () half the link width.
+    required:   () the clearance every link keeps (the scene's, plus FLOAT32_MARGIN).
+    """
+
+    start: jax.Array
+    end: jax.Array
+    member: jax.Array
+    half_width: jax.Array
+    required: jax.Array
+
+
+class Roadmap(NamedTuple):
+    """Nodes and certified edges of a scene.
+
+    nodes: (M K + V, n) rad: the K candidates of task id 0, of task id 1, ..., then the V vias.
+    time:  (M K + V, M K + V) s, the eq. 6 time of every certified edge, inf where the edge is
+           not certified (and on the diagonal).
+    """
+
+    nodes: jax.Array
+    time: jax.Array
+
+
+def obstacles_of(scene: Scene) -> Obstacles:
+    """The scene's polygons (world units) as unit-square edge arrays."""
+    starts, ends, owner = [], [], []
+    for p, poly in enumerate(scene.obstacles):
+        unit = scene.to_unit(np.asarray(poly, float))
+        starts.append(unit)
+        ends.append(np.roll(unit, -1, axis=0))
+        owner += [p] * len(unit)
+    num = len(scene.obstacles)
+    start = np.concatenate(starts) if starts else np.zeros((0, 2))
+    end = np.concatenate(ends) if ends else np.zeros((0, 2))
+    member = (np.arange(num)[:, None] == np.asarray(owner, int)[None, :]).astype(float)
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return Obstacles(
+        start=f32(start),
+        end=f32(end),
+        member=f32(member.reshape(num, len(owner))),
+        half_width=f32(0.5 * scene.link_width / scene.size),
+        required=f32(scene.clearance / scene.size + FLOAT32_MARGIN),
+    )
+
+
+def _point_segment(p, a, b):
+    ab = b - a
+    denom = jnp.sum(ab * ab, axis=-1)
+    t = jnp.sum((p - a) * ab, axis=-1) / jnp.where(denom > 0, denom, 1.0)
+    closest = a + jnp.clip(t, 0.0, 1.0)[..., None] * ab
+    return jnp.linalg.norm(p - closest, axis=-1)
+
+
+def _cross(o, a, b):
+    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+        b[..., 0] - o[..., 0]
+    )
+
+
+def _segment_distance(a, b, c, d):
+    """Distance between segments a-b and c-d (broadcast, (..., 2)); 0 where they cross."""
+    dist = jnp.minimum(
+        jnp.minimum(_point_segment(a, c, d), _point_segment(b, c, d)),
+        jnp.minimum(_point_segment(c, a, b), _point_segment(d, a, b)),
+    )
+    d1, d2 = _cross(c, d, a), _cross(c, d, b)
+    d3, d4 = _cross(a, b, c), _cross(a, b, d)
+    crosses = (d1 * d2 < 0) & (d3 * d4 < 0)
+    return jnp.where(crosses, 0.0, dist)
+
+
+def pose_clearance(problem: Problem, obs: Obstacles, theta) -> jax.Array:
+    """(...,) clearance of configurations theta (..., n): the least distance of a link (a
+    segment, or a capsule of the scene's width) to an obstacle or a wall, unit square; at most
+    -half_width where a link touches or enters an obstacle (penetration is not measured: the
+    sign is what the certificate needs)."""
+    joints = kinematics.forward_kinematics(theta, problem.link_lengths, problem.base)
+    a, b = joints[..., :-1, :], joints[..., 1:, :]  # (..., n, 2)
+    wall = jnp.minimum(jnp.minimum(a, 1.0 - a).min(-1), jnp.minimum(b, 1.0 - b).min(-1))
+    if obs.start.shape[0]:
+        dist = _segment_distance(a[..., None, :], b[..., None, :], obs.start, obs.end)
+        dist = dist.min(-1)  # (..., n)
+        # a link's start inside a polygon, no edge crossed: the whole link may be inside
+        y = a[..., None, 1]
+        sy, ey = obs.start[:, 1], obs.end[:, 1]
+        between = (sy > y) != (ey > y)
+        x_at = obs.start[:, 0] + (y - sy) * (obs.end[:, 0] - obs.start[:, 0]) / jnp.where(
+            ey != sy, ey - sy, 1.0
+        )
+        hits = (between & (a[..., None, 0] < x_at)).astype(jnp.float32)  # (..., n, E)
+        inside = jnp.any(jnp.mod(hits @ obs.member.T, 2.0) > 0.5, axis=-1)
+        wall = jnp.minimum(wall, jnp.where(inside, 0.0, dist))
+    return wall.min(-1) - obs.half_width
+
+
+def reach_beyond(problem: Problem) -> jax.Array:
+    """(n,) R_j: the length of the links from joint j outward, unit square."""
+    return jnp.cumsum(problem.link_lengths[::-1])[::-1]
+
+
+def move_time(problem: Problem, a, b) -> jax.Array:
+    """eq. 6: the time of the straight move a -> b (..., n), max_j |dtheta_j| / thetadot_j."""
+    delta = objective.joint_delta(a, b, problem.continuous)
+    return jnp.max(jnp.abs(delta) / problem.joint_velocity, axis=-1)
+
+
+def certify_moves(problem: Problem, obs: Obstacles, a, b, samples: int):
+    """((...,) free, (...,) blocked) for the straight moves a -> b (..., n), from `samples` + 1
+    poses each: free where the move is proven to keep the required clearance (see the module's
+    docstring), blocked where one of its poses does not (then no sampling proves it free)."""
+    delta = objective.joint_delta(a, b, problem.continuous)
+    frac = jnp.linspace(0.0, 1.0, samples + 1, dtype=a.dtype)
+    poses = a[..., None, :] + frac[:, None] * delta[..., None, :]  # (..., S + 1, n)
+    c = pose_clearance(problem, obs, poses)
+    sweep = jnp.abs(delta) @ reach_beyond(problem)  # (...,)
+    bound = 0.5 * (c[..., :-1] + c[..., 1:] - sweep[..., None] / samples)
+    return jnp.all(bound > obs.required, axis=-1), jnp.any(c <= obs.required, axis=-1)
+
+
+def free_mask(problem: Problem, obs: Obstacles, theta) -> jax.Array:
+    """(...,) bool: configurations that clear the required clearance."""
+    return pose_clearance(problem, obs, theta) > obs.required
+
+
+def farthest_points(problem: Problem, configs, valid, k: int) -> jax.Array:
+    """(k,) indices into configs (C, n): farthest-point sampling in the eq. 6 metric among the
+    valid ones, starting from the first valid; repeats the first pick when fewer than k are
+    valid."""
+    first = jnp.argmax(valid)
+    far = jnp.where(valid, jnp.inf, -jnp.inf)
+
+    def pick(i, carry):
+        chosen, far = carry
+        last = configs[chosen[i - 1]]
+        far = jnp.minimum(far, move_time(problem, configs, last))
+        far = jnp.where(valid, far, -jnp.inf)
+        nxt = jnp.argmax(far)
+        nxt = jnp.where(far[nxt] > 0, nxt, first)
+        return chosen.at[i].set(nxt), far
+
+    chosen = jnp.zeros(k, jnp.int32).at[0].set(first)
+    chosen, _ = jax.lax.fori_loop(1, k, pick, (chosen, far))
+    return chosen
+
+
+def task_candidates(key, problem: Problem, obs: Obstacles, k: int, oversample: int):
+    """(M, k, n) free configurations with the tip on each task point (within
+    REACH_TOLERANCE), farthest-point thinned; (M,) how many distinct free ones each task had
+    (a task with none has no candidate: its rows are then unusable, see `Roadmap`)."""
+    configs, miss = ik_samples(key, problem, problem.tasks, oversample * k)
+    valid = (miss <= 10 * REACH_TOLERANCE) & free_mask(problem, obs, configs)
+    picks = jax.vmap(lambda c, v: farthest_points(problem, c, v, k))(configs, valid)
+    chosen = jnp.take_along_axis(configs, picks[..., None], axis=1)
+    return chosen, jnp.sum(valid, axis=1)
+
+
+def vias(key, problem: Problem, obs: Obstacles, num: int, oversample: int, sigma: float):
+    """(num, n) free configurations: half uniform in the limits, half the free end of a
+    uniform / Gaussian-neighbour pair whose other end is not free (near the obstacles), padded
+    with uniform free ones; (num,) whether each row is a real free configuration."""
+    key_u, key_g = jax.random.split(key)
+    lo, hi = problem.joint_lo, problem.joint_hi
+    total = oversample * num
+    uniform = jax.random.uniform(key_u, (total, lo.shape[0]), lo.dtype, lo, hi)
+    near = in_limits(problem, uniform + sigma * jax.random.normal(key_g, uniform.shape))
+    free_u, free_n = free_mask(problem, obs, uniform), free_mask(problem, obs, near)
+    boundary = jnp.where(free_u[:, None], uniform, near)
+    is_boundary = free_u != free_n
+    half = num // 2
+    pick_b = jnp.argsort(~is_boundary, stable=True)[:half]
+    pick_u = jnp.argsort(~free_u, stable=True)[: num - half]
+    nodes = jnp.concatenate([boundary[pick_b], uniform[pick_u]])
+    ok = jnp.concatenate([is_boundary[pick_b], free_u[pick_u]])
+    return nodes, ok
+
+
+def edge_pairs(num_nodes: int, num_candidates: int, k: int) -> np.ndarray:
+    """(E, 2) int32 node pairs i < j whose edge the legs can use: every pair but two
+    candidates of one task point (the first num_candidates nodes, K a task)."""
+    i, j = np.triu_indices(num_nodes, 1)
+    same_task = (j < num_candidates) & (i // k == j // k)
+    return np.stack([i[~same_task], j[~same_task]], axis=1).astype(np.int32)
+
+
+def _pair_times(problem: Problem, obs: Obstacles, nodes, pairs, samples: int, block: int):
+    """((E,) eq. 6 time where certified free, else inf; (E,) blocked) for node pairs (E, 2)."""
+    pad = -pairs.shape[0] % block
+    padded = jnp.concatenate([pairs, jnp.zeros((pad, 2), pairs.dtype)]).reshape(-1, block, 2)
+
+    def one_block(pair):
+        a, b = nodes[pair[:, 0]], nodes[pair[:, 1]]
+        free, blocked = certify_moves(problem, obs, a, b, samples)
+        return jnp.where(free, move_time(problem, a, b), jnp.inf), blocked
+
+    times, blocked = jax.lax.map(one_block, padded)
+    return times.reshape(-1)[: pairs.shape[0]], blocked.reshape(-1)[: pairs.shape[0]]
+
+
+_pair_times_jit = jax.jit(_pair_times, static_argnums=(4, 5))
+
+
+def edge_table(problem: Problem, obs: Obstacles, nodes, ok, pairs, samples, block: int):
+    """(N, N) s: the eq. 6 time of every certified edge among `pairs` (E, 2) of usable nodes
+    (N, n; `ok`), both ways, inf elsewhere. `samples` is increasing: every pair is tried with
+    the first count of poses, and those neither certified nor blocked (`certify_moves`) with
+    the next, so that the many edges through an obstacle cost a few poses each (host code
+    between compiled batches; the pairs left are padded to a multiple of `block`)."""
+    pairs = np.asarray(pairs)
+    pairs = pairs[np.asarray(ok)[pairs].all(axis=1)]
+    times = np.full(len(pairs), np.inf, np.float32)
+    todo = np.arange(len(pairs))
+    for count in samples:
+        if not len(todo):
+            break
+        t, blocked = _pair_times_jit(problem, obs, nodes, jnp.asarray(pairs[todo]), count, block)
+        t, blocked = np.asarray(t), np.asarray(blocked)
+        times[todo] = t
+        todo = todo[~np.isfinite(t) & ~blocked]
+    table = np.full((nodes.shape[0],) * 2, np.inf, np.float32)
+    table[pairs[:, 0], pairs[:, 1]] = times
+    table[pairs[:, 1], pairs[:, 0]] = times
+    return jnp.asarray(table)

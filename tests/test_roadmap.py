@@ -1,0 +1,228 @@
+"""The configuration roadmap, the leg table and the tours on it (jaxbump/search/roadmap.py,
+legs.py, tours.py, discrete.py), each against an independent oracle: shapely for the
+clearances and the certified edges, brute force over paths and candidate choices for the
+min-plus products and the cycle DP, every tour for the GA over tours."""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import shapely
+from collision_oracle import arm_points, collides
+from conftest import CONFIGS
+
+from jaxbump import load_scene, parse_scene, verify
+from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model import objective
+from jaxbump.search import discrete, legs, roadmap, tours
+from jaxbump.search.pool import rows
+from jaxbump.world.problem import make_problem
+
+CAPSULE = """
+name = "capsule"
+[workspace]
+origin = [-5.0, -5.0]
+size = 10.0
+[robot]
+base = [0.0, 0.0]
+link_lengths = [2.0, 1.5, 1.0]
+joint_velocity = [0.5, 0.8, 1.0]
+joint_limits = [[-3.0, 3.0], [-2.5, 2.5], [-2.5, 2.5]]
+link_width = 0.3
+[[obstacle]]
+polygon = [[1.5, 1.0], [3.5, 1.2], [2.5, 3.0]]
+[[obstacle]]
+polygon = [[-3.0, -1.0], [-2.0, -1.0], [-2.0, 2.5], [-3.0, 2.5]]
+[[obstacle]]
+polygon = [[0.2, -4.0], [0.35, -4.0], [0.35, -1.6], [0.2, -1.6]]
+[[task]]
+point = [3.0, -1.0]
+[[task]]
+point = [-1.0, 3.0]
+[[task]]
+point = [-3.5, -2.5]
+"""
+
+
+def shapely_clearance(scene, configs) -> np.ndarray:
+    """(T,) world units: the least distance of the arm (LineString, minus half the width) to an
+    obstacle or the workspace's boundary; <= -half where it touches or leaves."""
+    arms = shapely.linestrings(arm_points(scene, configs))
+    lo, size = scene.origin, scene.size
+    box = shapely.box(lo[0], lo[1], lo[0] + size, lo[1] + size)
+    out = np.where(shapely.within(arms, box), shapely.distance(arms, box.exterior), 0.0)
+    for poly in scene.obstacles:
+        out = np.minimum(out, shapely.distance(arms, shapely.Polygon(poly)))
+    return out - 0.5 * scene.link_width
+
+
+@pytest.mark.parametrize("which", ["scene2", "capsule"])
+def test_pose_clearance_is_shapelys(which):
+    scene = load_scene(CONFIGS / "scene2.toml") if which == "scene2" else parse_scene(CAPSULE, "t")
+    problem, obs = make_problem(scene), roadmap.obstacles_of(scene)
+    rng = np.random.default_rng(3)
+    lo, hi = scene.joint_limits[:, 0], scene.joint_limits[:, 1]
+    q = rng.uniform(lo, hi, (3000, scene.num_joints))
+    want = shapely_clearance(scene, q) / scene.size
+    got = np.asarray(roadmap.pose_clearance(problem, obs, jnp.asarray(q, jnp.float32)))
+    half = 0.5 * scene.link_width / scene.size
+    apart = want > -half + 1e-9  # the arm's axis touches nothing: the distance is exact
+    assert 50 < np.sum(want > 0) < len(q) - 50  # free and not free are both tested
+    np.testing.assert_allclose(got[apart], want[apart], atol=2e-6)
+    assert np.all(got[~apart] <= -half + 2e-6)
+
+
+def test_a_certified_edge_never_touches_an_obstacle_by_shapely():
+    """Random edges of the capsule scene (the thin wall 0.15 wide among them): every edge the
+    roadmap certifies is free at poses a hundred times denser than its samples, by shapely;
+    and the certificate is not empty."""
+    scene = parse_scene(CAPSULE, "t")
+    problem, obs = make_problem(scene), roadmap.obstacles_of(scene)
+    rng = np.random.default_rng(5)
+    lo, hi = scene.joint_limits[:, 0], scene.joint_limits[:, 1]
+    a = rng.uniform(lo, hi, (1500, 3))
+    b = a + rng.normal(0.0, 0.6, a.shape)
+    b = np.clip(b, lo, hi)
+    free, blocked = roadmap.certify_moves(
+        problem, obs, jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32), 32
+    )
+    free, blocked = np.asarray(free), np.asarray(blocked)
+    assert 100 < free.sum() and 100 < blocked.sum() and not np.any(free & blocked)
+    frac = np.linspace(0.0, 1.0, 32 * 100 + 1)[:, None]
+    for i in np.flatnonzero(free):
+        poses = a[i] + frac * (b[i] - a[i])
+        assert shapely_clearance(scene, poses).min() > 0, i
+    # a blocked edge has a pose that shapely finds touching
+    for i in np.flatnonzero(blocked)[:50]:
+        poses = a[i] + np.linspace(0.0, 1.0, 33)[:, None] * (b[i] - a[i])
+        assert shapely_clearance(scene, poses).min() <= 1e-5 * scene.size, i
+
+
+def test_min_plus_and_the_leg_table_are_brute_force():
+    """On a random graph of 2 tasks x 3 candidates and 5 vias (some edges absent), every leg is
+    the fastest path with at most r vias over every via sequence, and leg_path returns one that
+    takes that long."""
+    rng = np.random.default_rng(0)
+    m, k, v, r = 2, 3, 5, 2
+    n = m * k + v
+    w = rng.uniform(0.5, 3.0, (n, n))
+    w = np.minimum(w, w.T)
+    w[rng.uniform(size=(n, n)) < 0.3] = np.inf
+    w = np.minimum(w, w.T)
+    np.fill_diagonal(w, np.inf)
+    x, y = rng.uniform(size=(4, 6)), rng.uniform(size=(6, 3))
+    want = (x[:, :, None] + y[None]).min(axis=1)
+    np.testing.assert_allclose(np.asarray(legs.min_plus(jnp.asarray(x), jnp.asarray(y), 3)), want)
+    rm = roadmap.Roadmap(jnp.zeros((n, 2)), jnp.asarray(w, jnp.float32))
+    table = legs.leg_table(rm, m, k, r)
+    c = m * k
+    for a in range(c):
+        for b in range(c):
+            if a // k == b // k:
+                assert np.isinf(table.time[a, b])
+                continue
+            best, best_h = w[a, b], 0
+            for h in range(1, r + 1):
+                for seq in itertools.product(range(c, n), repeat=h):
+                    path = [a, *seq, b]
+                    t = sum(w[p, q] for p, q in itertools.pairwise(path))
+                    if t < best - 1e-9:
+                        best, best_h = t, h
+            np.testing.assert_allclose(float(table.time[a, b]), best, rtol=1e-6)
+            if np.isfinite(best):
+                path = legs.leg_path(rm, c, a, b, int(table.hops[a, b]))
+                assert len(path) == int(table.hops[a, b]) + 2 == best_h + 2
+                total = sum(w[p, q] for p, q in itertools.pairwise(path))
+                np.testing.assert_allclose(total, best, rtol=1e-6)
+
+
+def test_fill_subdivides_without_changing_the_motion_or_its_time():
+    path = np.array([[0.0, 0.0], [1.0, -0.5], [1.5, 2.0]])
+    vel = np.array([0.5, 1.0])
+    out = legs.fill(False, path, 5, vel)
+    seq = np.concatenate([path[:1], out, path[-1:]])
+    assert out.shape == (5, 2) and any(np.allclose(out[i], path[1]) for i in range(5))
+
+    def time(s):
+        return float(np.sum(np.max(np.abs(np.diff(s, axis=0)) / vel, axis=1)))
+
+    np.testing.assert_allclose(time(seq), time(path))
+
+
+def test_the_cycle_dp_is_the_best_choice_over_every_candidate_combination():
+    rng = np.random.default_rng(1)
+    m, k = 4, 3
+    lt = rng.uniform(0.1, 2.0, (m * k, m * k)).astype(np.float32)
+    lt[rng.uniform(size=lt.shape) < 0.2] = np.inf
+    tour = np.array([0, 2, 1, 3])
+    want = np.inf
+    for picks in itertools.product(range(k), repeat=m):
+        nodes = [t * k + p for t, p in zip(tour, picks, strict=True)]
+        want = min(want, sum(lt[nodes[i], nodes[(i + 1) % m]] for i in range(m)))
+    got = float(tours.cycle_time(jnp.asarray(lt), jnp.asarray(tour), k))
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    t, picks = tours.choice(lt, tour, k)
+    nodes = [tt * k + p for tt, p in zip(tour, picks, strict=True)]
+    np.testing.assert_allclose(t, want, rtol=1e-6)
+    np.testing.assert_allclose(sum(lt[nodes[i], nodes[(i + 1) % m]] for i in range(m)), want)
+
+
+def test_every_tour_once_and_the_tour_ga_finds_the_best():
+    for m in range(3, 8):
+        all_tours = tours.enumerated_tours(m)
+        assert len(all_tours) == tours.num_tours(m)
+        cycles = set()
+        for t in all_tours:
+            t = list(t)
+            rotations = [tuple(t[i:] + t[:i]) for i in range(m)]
+            rev = t[::-1]
+            rotations += [tuple(rev[i:] + rev[:i]) for i in range(m)]
+            cycles.add(min(rotations))
+        assert len(cycles) == len(all_tours)  # no cycle twice, up to rotation and reversal
+    rng = np.random.default_rng(2)
+    m, k = 7, 2
+    pts = rng.uniform(size=(m * k, 2))
+    lt = np.linalg.norm(pts[:, None] - pts[None], axis=-1).astype(np.float32)
+    lt[np.arange(m * k)[:, None] // k == np.arange(m * k)[None] // k] = np.inf
+    lt = jnp.asarray(lt)
+    best = float(tours.cycle_times(lt, jnp.asarray(tours.enumerated_tours(m)), k).min())
+    search = tours.TourSearch(
+        population=64, generations=60, crossover_rate=0.75, mutation_rate=0.3, elite=2
+    )
+    pop, times, _ = tours.evolve(jax.random.PRNGKey(0), lt, k, m, search)
+    assert sorted(np.asarray(pop[0]).tolist()) == list(range(m))
+    np.testing.assert_allclose(float(times[0]), best, rtol=1e-6)
+
+
+def test_discrete_plans_are_collision_free_on_their_points_and_as_fast_as_their_legs():
+    """Scene I on a small roadmap: each plan decodes (keyed) to configurations whose tips are on
+    the task points, that shapely finds collision-free, and whose eq. 6 cycle time is the
+    DP's; the exact checker agrees."""
+    scene = load_scene(CONFIGS / "scene1.toml")
+    problem = make_problem(scene)
+    rs = discrete.RoadmapSettings(
+        candidates=16,
+        vias=120,
+        oversample=4,
+        via_sigma=0.3,
+        edge_samples=(8, 32),
+        enumerate_tours=100,
+        tours=tours.TourSearch(8, 2, 0.75, 0.3, 1),
+        plans=4,
+    )
+    found = discrete.discrete_plans(jax.random.PRNGKey(0), scene, problem, rs)
+    assert found.times.size >= 1 and set(found.stage_s) == {"roadmap", "legs", "tours", "plans"}
+    for i, want in enumerate(found.times):
+        plan = chrom_lib.decode(problem, rows(found.plans, i), "keyed")
+        doc = {
+            "task_configs": np.asarray(plan.task_configs, float).tolist(),
+            "intermediate_configs": np.asarray(plan.intermediate_configs, float).tolist(),
+        }
+        assert not collides(scene, doc, max_step=5e-4), i
+        tips = arm_points(scene, np.asarray(plan.task_configs, float))[:, -1]
+        targets = scene.tasks[np.asarray(plan.tour)]
+        assert np.abs(tips - targets).max() < 1e-4 * scene.size
+        np.testing.assert_allclose(float(objective.cycle_time(problem, plan)), want, rtol=1e-4)
+        assert verify(scene, plan).collision_free
