@@ -3,6 +3,7 @@
     python benchmarks/quality.py [--seeds 0-9] [--presets paper,default] [--sets free2,clutter]
                                  [--set KEY=VALUE ...] [--out docs/quality] [--schema-weights]
                                  [--scenes NAME,...]  # only scenes whose names contain one
+                                                      # (=NAME: exactly that one)
     python benchmarks/quality.py --long [--sets clutter] [--seeds 0-1] [--again]
                                         # long runs for the best known (where none is yet)
 
@@ -93,6 +94,11 @@ def save_best(best):
     BEST_KNOWN.write_text(json.dumps(best, indent=2, sort_keys=True) + "\n")
 
 
+def _selected(name: str, parts) -> bool:
+    """Whether --scenes selects a scene: a part is in its name, or "=NAME" is its name."""
+    return any(name == p[1:] if p.startswith("=") else p in name for p in parts)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=parse_seeds, default=list(range(10)))
@@ -100,7 +106,9 @@ def main():
     parser.add_argument("--sets", default="free2,clutter")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
-        "--scenes", default="", help="only the scenes whose names contain one of these (a,b,...)"
+        "--scenes",
+        default="",
+        help="only the scenes whose names contain one of these (a,b,...); =NAME: that name only",
     )
     parser.add_argument("--out", default=str(HERE.parent / "docs" / "quality"))
     parser.add_argument("--long", action="store_true", help="long runs for the best known")
@@ -128,7 +136,7 @@ def main():
                     line for line in text.splitlines() if not line.startswith("weights =")
                 )
             scene = parse_scene(text, source=kind)
-            if args.scenes and not any(part in scene.name for part in args.scenes.split(",")):
+            if args.scenes and not _selected(scene.name, args.scenes.split(",")):
                 continue
             (out / "scenes" / f"{scene.name}.toml").write_text(text)
             if kind == "free2":

@@ -226,3 +226,19 @@ def test_discrete_plans_are_collision_free_on_their_points_and_as_fast_as_their_
         assert np.abs(tips - targets).max() < 1e-4 * scene.size
         np.testing.assert_allclose(float(objective.cycle_time(problem, plan)), want, rtol=1e-4)
         assert verify(scene, plan).collision_free
+
+
+def test_a_solve_with_the_roadmap_is_never_slower_than_without_and_stays_free():
+    """The roadmap's plans join the pool after everything else: the choice is then over a
+    superset of the candidates, so the plan is at least as fast (same seed, same machine), and
+    collision-free by shapely."""
+    from conftest import SMALL
+
+    from jaxbump import solve
+
+    scene = load_scene(CONFIGS / "scene1.toml")
+    without = solve(scene, seed=0, **SMALL).result.to_dict()
+    small_roadmap = dict(roadmap=16, roadmap_vias=120, roadmap_plans=2, roadmap_edge_samples=32)
+    with_it = solve(scene, seed=0, **SMALL, **small_roadmap).result.to_dict()
+    assert with_it["collision_free"] and not collides(scene, with_it, max_step=5e-4)
+    assert with_it["cycle_time"] <= without["cycle_time"]

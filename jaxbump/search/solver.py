@@ -128,26 +128,34 @@ def _tour_ids(scene: Scene, tour):
 
 
 def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
-    """Every run's candidates, the roadmap's plans ([ga] roadmap > 0, the tour not fixed), the
-    DP's and fold plans for the best (cluster-seeded runs), the fastest refined."""
+    """Every run's candidates, the DP's and fold plans for the best (cluster-seeded runs), the
+    fastest refined; then the roadmap's plans, refined apart ([ga] roadmap > 0, the tour not
+    fixed). They join last, so they take no place among the candidates refined before them:
+    with the roadmap a solve's pool holds every candidate it holds without."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
-    if s.roadmap and j.tour is None:
-        found = discrete.discrete_plans(
-            jax.random.fold_in(runs.key, 3000), j.scene, problem, discrete.settings_of(s)
-        )
-        if found.times.size:
-            plans = discrete.in_encoding(problem, found.plans, config.encoding)
-            if s.refine_pool:  # refined apart: the pool's refinement ranks by the surface's
-                # violation, which a certified plan close to an obstacle's bump can still show
-                steps = cand.pool_refine_steps(s)
-                plans = cand.refine_pool(problem, config, plans, found.times.size, steps)
-            pool = cand.joined(pool, plans)
     if s.refine_pool and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
     if s.refine_pool:
         pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.pool_refine_steps(s))
+    if s.roadmap and j.tour is None:
+        pool = cand.joined(pool, _roadmap_plans(jax.random.fold_in(runs.key, 3000), j))
     return pool
+
+
+def _roadmap_plans(key, j: runs_lib.Job):
+    """The roadmap's plans (jaxbump.search.discrete) in the solve's encoding, each followed by
+    its gradient refinement when the solve refines (refine_pool > 0): refined apart, since the
+    pool's refinement ranks by the surface's violation, which a certified plan close to an
+    obstacle's bump can still show. An empty stack when the roadmap holds no cycle."""
+    s, problem, config = j.settings, j.problem, j.config
+    found = discrete.discrete_plans(key, j.scene, problem, discrete.settings_of(s))
+    plans = discrete.in_encoding(problem, found.plans, config.encoding)
+    if s.refine_pool and found.times.size:
+        plans = cand.refine_pool(
+            problem, config, plans, found.times.size, cand.pool_refine_steps(s)
+        )
+    return plans
 
 
 def _retry(key, j: runs_lib.Job, pool):
