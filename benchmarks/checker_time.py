@@ -13,15 +13,14 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from jaxbump import load_scene
 from jaxbump.model import checker
+from jaxbump.tools.bench import median_time
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -39,15 +38,6 @@ def checker_at(rev: str):
     sys.modules["checker_then"] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
-
-
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def main(argv=None) -> int:

@@ -40,7 +40,7 @@ def load_peer(name: str = "numpy_peer"):
         raise
 
 
-def _median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -108,7 +108,7 @@ def bench(
     state = jax.block_until_ready(init(key, problem, *ga.init_inputs(problem, config)))
     population_now = state.population
     jax.block_until_ready(evaluate(problem, population_now))  # warm
-    eval_s = _median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)
+    eval_s = median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)
 
     holder = {"state": state}
 
@@ -117,7 +117,7 @@ def bench(
         jax.block_until_ready(holder["state"])
 
     generation_block()  # warm
-    chunk_s = _median_time(generation_block, repeats)
+    chunk_s = median_time(generation_block, repeats)
 
     out = {
         "scene": scene.name,
@@ -161,7 +161,7 @@ def _peers(scene, s, chroms, repeats, numpy_peer, native_peer, out) -> dict:
     peer_module = load_peer() if numpy_peer else None
     if peer_module is not None:
         peer = peer_module.Peer(scene)
-        peer_s = _median_time(
+        peer_s = median_time(
             lambda: peer.search_energy(
                 *chroms, s.encoding, s.motion_samples, violation_price=s.violation_price
             ),
@@ -178,7 +178,7 @@ def _peers(scene, s, chroms, repeats, numpy_peer, native_peer, out) -> dict:
         start = time.perf_counter()
         native.search_energy(*(x[:2] for x in chroms), s.encoding, s.motion_samples, **kwargs)
         got["native_compile_s"] = time.perf_counter() - start
-        native_s = _median_time(
+        native_s = median_time(
             lambda: native.search_energy(*chroms, s.encoding, s.motion_samples, **kwargs),
             repeats,
         )
