@@ -179,8 +179,10 @@ def sample_motion(scene: Scene, configs, resolution: float):
     return configs[move] + frac[:, None] * delta[move], move, frac
 
 
-def _link_clearance(scene: Scene, joints) -> np.ndarray:
-    """Signed clearance of every link at every sample, (T, n), world units (capsule surface)."""
+def _link_clearance(scene: Scene, joints, measure_depth: bool = True) -> np.ndarray:
+    """Signed clearance of every link at every sample, (T, n), world units (capsule surface).
+    Without `measure_depth`, a link that enters an obstacle gets -half its width, not minus how
+    deep: the sign alone, at a fraction of the cost."""
     a, b = joints[:, :-1], joints[:, 1:]
     half = 0.5 * scene.link_width
     lo, hi = scene.origin, scene.origin + scene.size
@@ -196,7 +198,7 @@ def _link_clearance(scene: Scene, joints) -> np.ndarray:
         inside = geometry.point_in_polygon(a, poly)  # an endpoint inside, no edge crossed
         dist = np.where(inside, 0.0, dist)
         hit = dist == 0.0
-        if np.any(hit):
+        if measure_depth and np.any(hit):
             t = np.linspace(0.0, 1.0, _DEPTH_POINTS)[:, None]
             pa, pb = a[hit][:, None, :], b[hit][:, None, :]
             pts = pa + t * (pb - pa)  # (H, P, 2)
@@ -226,15 +228,25 @@ def arm_sweep(scene: Scene, delta) -> np.ndarray:
     return np.abs(delta) @ reach
 
 
-def _clearances(scene: Scene, poses) -> np.ndarray:
+def _clearances(scene: Scene, poses, depth: bool = True) -> np.ndarray:
     """(T,) signed clearance of each pose (T, n), in batches of _CHUNK."""
     out = np.empty(len(poses))
     for start in range(0, len(poses), _CHUNK):
-        chunk = poses[start : start + _CHUNK]
-        out[start : start + _CHUNK] = _link_clearance(scene, forward_kinematics(scene, chunk)).min(
-            -1
-        )
+        joints = forward_kinematics(scene, poses[start : start + _CHUNK])
+        out[start : start + _CHUNK] = _link_clearance(scene, joints, depth).min(-1)
     return out
+
+
+def may_be_free(scene: Scene, solution, resolution: float | None = None) -> bool:
+    """False when a pose of `verify`'s first sampling (same resolution) does not clear the
+    required clearance, so that `verify` cannot find the motion free: a cheap first test for a
+    caller that only needs to skip colliding plans (`jaxbump.search.pool.choose`). True says
+    nothing: `verify` decides."""
+    _, task, inter = solution_arrays(scene, solution)
+    configs = sequence(task, inter)
+    resolution = 0.002 * scene.size if resolution is None else float(resolution)
+    poses, _, _ = sample_motion(scene, configs, resolution)
+    return bool(_clearances(scene, poses, depth=False).min() > scene.clearance)
 
 
 class _Intervals(NamedTuple):

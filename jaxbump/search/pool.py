@@ -20,7 +20,7 @@ from jaxbump.evolution.ga import GAState
 from jaxbump.evolution.settings import GAConfig, Settings
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
-from jaxbump.model.checker import missed_tasks, verify
+from jaxbump.model.checker import may_be_free, missed_tasks, verify
 from jaxbump.model.chromosome import Chromosome, as_rows, take
 from jaxbump.search import cluster
 from jaxbump.world.scene import Scene
@@ -191,16 +191,21 @@ def choose(scene: Scene, problem, config: GAConfig, pool: chrom_lib.Chromosome):
     order = order[np.isfinite(energies[order])] if np.isfinite(energies).any() else order
     order = order[distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     times = np.where(np.isfinite(times[order]), times[order], np.inf)
-    checked, first_free = {}, None
+    first_free = None
     for i in order[np.argsort(times, kind="stable")]:
         plan = chrom_lib.decode(problem, rows(pool, int(i)), config.encoding)
-        checked[i] = (plan, verify(scene, plan), i)
-        if not checked[i][1].collision_free:
+        if not may_be_free(scene, plan):  # a sampled pose collides: verify would not say free
             continue
-        if not missed_tasks(scene, plan, checked[i][1]):
-            return checked[i]
-        first_free = first_free or checked[i]
-    return first_free or checked[order[0]]
+        check = verify(scene, plan)
+        if not check.collision_free:
+            continue
+        if not missed_tasks(scene, plan, check):
+            return plan, check, i
+        first_free = first_free or (plan, check, i)
+    if first_free:
+        return first_free
+    plan = chrom_lib.decode(problem, rows(pool, int(order[0])), config.encoding)
+    return plan, verify(scene, plan), order[0]
 
 
 def cluster_seeding(s: Settings, tour) -> bool:
