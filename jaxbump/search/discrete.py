@@ -44,18 +44,14 @@ class RoadmapSettings(NamedTuple):
 
 
 def settings_of(s) -> RoadmapSettings:
-    """The RoadmapSettings of a solve's Settings (`jaxbump.evolution.settings`). The edge
-    samples go from 8 up by fours to roadmap_edge_samples; the tour GA uses the run's
-    crossover rate and elitism."""
-    stages = [8]
-    while stages[-1] < s.roadmap_edge_samples:
-        stages.append(min(4 * stages[-1], s.roadmap_edge_samples))
+    """The RoadmapSettings of a solve's Settings (`jaxbump.evolution.settings`). The tour GA
+    uses the run's crossover rate and elitism."""
     return RoadmapSettings(
         candidates=s.roadmap,
         vias=s.roadmap_vias,
         oversample=s.roadmap_oversample,
         via_sigma=s.roadmap_via_sigma,
-        edge_samples=tuple(stages),
+        edge_samples=roadmap_lib.edge_stages(s.roadmap_edge_samples),
         enumerate_tours=s.roadmap_enumerate,
         tours=tours_lib.TourSearch(
             population=s.roadmap_tour_population,

@@ -234,40 +234,75 @@ def edge_pairs(num_nodes: int, num_candidates: int, k: int) -> np.ndarray:
     return np.stack([i[~same_task], j[~same_task]], axis=1).astype(np.int32)
 
 
-def _pair_times(problem: Problem, obs: Obstacles, nodes, pairs, samples: int, block: int):
-    """((E,) eq. 6 time where certified free, else inf; (E,) blocked) for node pairs (E, 2)."""
-    pad = -pairs.shape[0] % block
-    padded = jnp.concatenate([pairs, jnp.zeros((pad, 2), pairs.dtype)]).reshape(-1, block, 2)
-
-    def one_block(pair):
-        a, b = nodes[pair[:, 0]], nodes[pair[:, 1]]
-        free, blocked = certify_moves(problem, obs, a, b, samples)
-        return jnp.where(free, move_time(problem, a, b), jnp.inf), blocked
-
-    times, blocked = jax.lax.map(one_block, padded)
-    return times.reshape(-1)[: pairs.shape[0]], blocked.reshape(-1)[: pairs.shape[0]]
+def edge_stages(most: int) -> tuple[int, ...]:
+    """The pose counts `certified_times` tries a move with: 8, then four times more, up to
+    `most`."""
+    stages = [8]
+    while stages[-1] < most:
+        stages.append(min(4 * stages[-1], most))
+    return tuple(stages)
 
 
-_pair_times_jit = jax.jit(_pair_times, static_argnums=(4, 5))
+def _move_times(problem: Problem, obs: Obstacles, a, b, samples: int, block: int):
+    """((E,) eq. 6 time where certified free, else inf; (E,) blocked) of the moves a -> b
+    (E, n), in blocks of `block` (padded with the first move)."""
+    pad = -a.shape[0] % block
+    ends = jnp.stack([a, b], axis=1)  # (E, 2, n)
+    padded = jnp.concatenate([ends, jnp.broadcast_to(ends[:1], (pad,) + ends.shape[1:])])
+
+    def one_block(e):
+        free, blocked = certify_moves(problem, obs, e[:, 0], e[:, 1], samples)
+        return jnp.where(free, move_time(problem, e[:, 0], e[:, 1]), jnp.inf), blocked
+
+    times, blocked = jax.lax.map(one_block, padded.reshape((-1, block) + ends.shape[1:]))
+    return times.reshape(-1)[: a.shape[0]], blocked.reshape(-1)[: a.shape[0]]
+
+
+_move_times_jit = jax.jit(_move_times, static_argnums=(4, 5))
+
+
+def certify_once(problem: Problem, obs: Obstacles, a, b, samples: int, block: int = 1024):
+    """((E,) eq. 6 time where certified free with `samples` + 1 poses, else inf; (E,) blocked:
+    a pose does not clear) for the moves a -> b (E, n), padded to a power of two blocks so
+    that few distinct shapes are compiled."""
+    count = a.shape[0]
+    if not count:
+        return np.zeros(0, np.float32), np.zeros(0, bool)
+    size = block * 2 ** int(np.ceil(np.log2(max(count / block, 1))))
+    idx = np.minimum(np.arange(size), count - 1)
+    t, blocked = _move_times_jit(
+        problem, obs, jnp.asarray(a[idx]), jnp.asarray(b[idx]), samples, block
+    )
+    return np.asarray(t)[:count], np.asarray(blocked)[:count]
+
+
+def certified_times(problem: Problem, obs: Obstacles, a, b, samples, block: int = 1024):
+    """(E,) float32 s: the eq. 6 time of every straight move a -> b (E, n) that is certified
+    free (`certify_moves`), inf for the others. `samples` is increasing: every move is tried
+    with the first count of poses, and those neither certified nor blocked with the next, so
+    that the many moves through an obstacle cost a few poses each (host code between compiled
+    batches)."""
+    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+    times = np.full(a.shape[0], np.inf, np.float32)
+    todo = np.arange(a.shape[0])
+    for count in samples:
+        if not len(todo):
+            break
+        t, blocked = certify_once(problem, obs, a[todo], b[todo], count, block)
+        times[todo] = t
+        todo = todo[~np.isfinite(t) & ~blocked]
+    return times
 
 
 def edge_table(problem: Problem, obs: Obstacles, nodes, ok, pairs, samples, block: int):
     """(N, N) s: the eq. 6 time of every certified edge among `pairs` (E, 2) of usable nodes
-    (N, n; `ok`), both ways, inf elsewhere. `samples` is increasing: every pair is tried with
-    the first count of poses, and those neither certified nor blocked (`certify_moves`) with
-    the next, so that the many edges through an obstacle cost a few poses each (host code
-    between compiled batches; the pairs left are padded to a multiple of `block`)."""
+    (N, n; `ok`), both ways, inf elsewhere (`certified_times`)."""
     pairs = np.asarray(pairs)
     pairs = pairs[np.asarray(ok)[pairs].all(axis=1)]
-    times = np.full(len(pairs), np.inf, np.float32)
-    todo = np.arange(len(pairs))
-    for count in samples:
-        if not len(todo):
-            break
-        t, blocked = _pair_times_jit(problem, obs, nodes, jnp.asarray(pairs[todo]), count, block)
-        t, blocked = np.asarray(t), np.asarray(blocked)
-        times[todo] = t
-        todo = todo[~np.isfinite(t) & ~blocked]
+    nodes_np = np.asarray(nodes)
+    times = certified_times(
+        problem, obs, nodes_np[pairs[:, 0]], nodes_np[pairs[:, 1]], samples, block
+    )
     table = np.full((nodes.shape[0],) * 2, np.inf, np.float32)
     table[pairs[:, 0], pairs[:, 1]] = times
     table[pairs[:, 1], pairs[:, 0]] = times

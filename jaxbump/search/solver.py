@@ -21,9 +21,10 @@ from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
 from jaxbump.model.checker import Verification, verify
 from jaxbump.search import checkpoint as checkpoint_lib
-from jaxbump.search import discrete
+from jaxbump.search import discrete, layered
 from jaxbump.search import history as history_lib
 from jaxbump.search import pool as cand
+from jaxbump.search import roadmap as roadmap_lib
 from jaxbump.search import runs as runs_lib
 from jaxbump.search.guard import check_objective
 from jaxbump.search.history import History
@@ -140,7 +141,50 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
         pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.pool_refine_steps(s))
     if s.roadmap and j.tour is None:
         pool = cand.joined(pool, _roadmap_plans(jax.random.fold_in(runs.key, 3000), j))
+    if s.descent and s.descent_rounds:
+        pool = cand.joined(pool, _descent_plans(jax.random.fold_in(runs.key, 4000), j, pool))
     return pool
+
+
+def _descent_plans(key, j: runs_lib.Job, pool):
+    """The layered descent (jaxbump.search.layered) of the pool's `descent` fastest distinct
+    tours, each from its fastest candidate with the least violation, as chromosomes in the
+    solve's encoding (only those that found a certified cycle)."""
+    s, problem, config = j.settings, j.problem, j.config
+    _, violations, times = (np.asarray(x) for x in cand.pool_terms(problem, pool, config))
+    order = np.lexsort((times, violations > cand.REFINE_VIOLATION))
+    picks, seen = [], set()
+    tours = np.asarray(pool.tour)
+    for i in order:
+        if np.isfinite(times[i]) and tuple(tours[i]) not in seen:
+            seen.add(tuple(tours[i]))
+            picks.append(int(i))
+        if len(picks) == s.descent:
+            break
+    plans = jax.vmap(lambda c: chrom_lib.decode(problem, c, config.encoding))(
+        cand.rows(pool, np.asarray(picks))
+    )
+    obs = roadmap_lib.obstacles_of(j.scene)
+    found = layered.descend(
+        key,
+        problem,
+        obs,
+        plans.tour,
+        plans.task_configs,
+        plans.intermediate_configs,
+        layered.settings_of(s),
+    )
+    keep = np.flatnonzero(np.isfinite(found.times))
+    chroms = []
+    for i in keep:
+        tour = np.asarray(plans.tour[i])
+        task, inter = np.zeros_like(found.task[i]), np.zeros_like(found.inter[i])
+        task[tour], inter[tour] = found.task[i], found.inter[i]
+        chroms.append(discrete.keyed(problem, tour, task, inter))
+    if not chroms:
+        return cand.rows(pool, np.zeros(0, int))
+    stack = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *chroms)
+    return discrete.in_encoding(problem, stack, config.encoding)
 
 
 def _roadmap_plans(key, j: runs_lib.Job):

@@ -237,6 +237,14 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "roadmap_tour_generations": (integer(1, 100_000), 60),
         "roadmap_tour_inversion": (number(0.0, 1.0), 0.3),
         "roadmap_plans": (integer(1, 1024), 8),
+        # The layered descent (jaxbump.search.layered): the exact DP over configurations for
+        # the fastest tours of the pool, iterated around them; its plans join the candidates.
+        "descent": (integer(0, 1024), 0),
+        "descent_nodes": (integer(2, 4096), 48),
+        "descent_local": (integer(0, 4096), 32),
+        "descent_rounds": (integer(0, 10_000), 8),
+        "descent_sigma": (number(0.0, 10.0), 0.5),
+        "descent_shrink": (number(0.0, 1.0), 0.5),
         # The gradient-refined variants (jaxbump.refine; docs/algorithm.md, "Variants").
         "variant": (choice("ga", "ga+refine", "memetic"), "ga"),
         "refine_every": (integer(1, 10_000_000), 25),
