@@ -160,7 +160,7 @@ def test_a_solve_with_the_descent_is_never_slower_than_without_and_stays_free():
 
     from jaxbump import solve
 
-    scene = load_scene(CONFIGS / "scene2.toml")
+    scene = load_scene(CONFIGS / "scene1.toml")  # the SMALL programs other files compile
     without = solve(scene, seed=0, **SMALL).result.to_dict()
     small = dict(descent=2, descent_nodes=16, descent_local=8, descent_rounds=2)
     with_it = solve(scene, seed=0, **SMALL, **small).result.to_dict()
