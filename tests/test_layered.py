@@ -31,7 +31,7 @@ def test_the_leg_dp_is_the_fastest_path_through_the_layers(r, k, inf_fraction, s
     w = random_weights(rng, (len(pairs), k, k), inf_fraction)
     index = {pair: i for i, pair in enumerate(pairs)}
     dp = layered.leg_dp(w, r)
-    times, back = dp.table, dp.back
+    times, back = np.asarray(dp.table), dp.back
     for a, b in itertools.product(range(k), range(k)):
         best = np.inf
         for size in range(r + 1):
@@ -43,7 +43,7 @@ def test_the_leg_dp_is_the_fastest_path_through_the_layers(r, k, inf_fraction, s
                         for (p, u), (q, v) in zip(seq[:-1], seq[1:], strict=True)
                     )
                     best = min(best, total)
-        assert times[a, b] == pytest.approx(best, rel=1e-6) or (best == times[a, b] == np.inf)
+        assert times[a, b] == pytest.approx(best, rel=1e-5) or (best == times[a, b] == np.inf)
         if np.isfinite(best):
             path = layered.leg_path(back, a, b)
             assert path[0] == (0, a) and path[-1] == (r + 1, b)
@@ -52,7 +52,7 @@ def test_the_leg_dp_is_the_fastest_path_through_the_layers(r, k, inf_fraction, s
                 float(w[index[(p, q)]][u, v])
                 for (p, u), (q, v) in zip(path[:-1], path[1:], strict=True)
             )
-            assert total == pytest.approx(best, rel=1e-6)
+            assert total == pytest.approx(best, rel=1e-5)
 
 
 @settings(max_examples=20, deadline=None, derandomize=True)
@@ -65,16 +65,16 @@ def test_the_cycle_dp_is_the_fastest_choice_of_one_node_per_position(m, k, inf_f
     for picks in itertools.product(range(k), repeat=m):
         total = sum(float(legs[i][picks[i], picks[(i + 1) % m]]) for i in range(m))
         best[picks[0]] = min(best[picks[0]], total)
-    times, picks = layered.cycle_dp(legs)
+    times, picks = (np.asarray(x) for x in layered.cycle_dp(legs))
     assert times.shape == (k,) and picks.shape == (k, m)
     for s in range(k):
         if not np.isfinite(best[s]):
             assert times[s] == np.inf
             continue
-        assert times[s] == pytest.approx(best[s], rel=1e-6)
+        assert times[s] == pytest.approx(best[s], rel=1e-5)
         assert picks[s, 0] == s
         total = sum(float(legs[i][picks[s, i], picks[s, (i + 1) % m]]) for i in range(m))
-        assert total == pytest.approx(best[s], rel=1e-6)
+        assert total == pytest.approx(best[s], rel=1e-5)
 
 
 @pytest.mark.parametrize("m, r, k", [(1, 2, 3), (2, 1, 3), (3, 2, 2), (4, 1, 2), (3, 0, 3)])
@@ -86,7 +86,7 @@ def test_the_bound_of_an_edge_is_the_fastest_cycle_through_it(m, r, k, inf_fract
     rng = np.random.default_rng(seed)
     pairs = layered.layer_pairs(r)
     w = random_weights(rng, (m, len(pairs), k, k), inf_fraction)
-    got = layered.through_bounds(w, r)
+    got = np.asarray(layered.through_bounds(w, r))
     index = {pair: i for i, pair in enumerate(pairs)}
 
     def leg_paths(a, b):
@@ -109,7 +109,7 @@ def test_the_bound_of_an_edge_is_the_fastest_cycle_through_it(m, r, k, inf_fract
                 want[e] = min(want[e], total)
     finite = np.isfinite(want)
     assert np.array_equal(finite, np.isfinite(got))
-    np.testing.assert_allclose(got[finite], want[finite], rtol=1e-6)
+    np.testing.assert_allclose(got[finite], want[finite], rtol=1e-5)
 
 
 def numpy_cycle_time(scene, task, inter) -> float:

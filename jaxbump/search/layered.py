@@ -48,6 +48,7 @@ from jaxbump.search import roadmap as roadmap_lib
 from jaxbump.search.cluster import coherent_candidates, solve_onto
 from jaxbump.world.problem import Problem
 
+
 class DescentSettings(NamedTuple):
     """The [ga] keys descent* (docs/formats.md), read by `settings_of`."""
 
@@ -191,37 +192,48 @@ def eq6_times(problem: Problem, a, b) -> np.ndarray:
 
 class LegDP(NamedTuple):
     """The fastest paths through one leg's layers. table: (K, K) from every node of layer 0 to
-    every node of layer r + 1; back: (r + 2, K, K, 2), for (start, node of layer q), the
-    (layer, node) before it; dist: r + 2 arrays (K, K), from every start to every node of
-    layer q (dist[0] the min-plus identity, dist[r + 1] the table)."""
+    every node of layer r + 1; back: (r + 2, K, K, 2) int32, for (start, node of layer q), the
+    (layer, node) before it; dist: (r + 2, K, K), from every start to every node of layer q
+    (dist[0] the min-plus identity, dist[r + 1] the table)."""
 
-    table: np.ndarray
-    back: np.ndarray
-    dist: list
+    table: jax.Array
+    back: jax.Array
+    dist: jax.Array
 
 
-def leg_dp(w: np.ndarray, r: int) -> LegDP:
+def _identity(k: int) -> jax.Array:
+    return jnp.where(jnp.eye(k, dtype=bool), 0.0, jnp.inf)
+
+
+def min_plus(a, b) -> jax.Array:
+    """(X, Z) = min_y a[x, y] + b[y, z]."""
+    return jnp.min(a[:, :, None] + b[None, :, :], axis=1)
+
+
+def leg_dp(w, r: int) -> LegDP:
     """The LegDP of one leg: w (B, K, K) the edge times of `layer_pairs(r)`."""
     k = w.shape[-1]
     index = {pair: i for i, pair in enumerate(layer_pairs(r))}
-    dist = [np.where(np.eye(k, dtype=bool), 0.0, np.inf)]
-    back = np.zeros((r + 2, k, k, 2), np.int32)
+    zeros = jnp.zeros((k, k), jnp.int32)
+    dist, from_layer, from_node = [_identity(k)], [zeros], [zeros]
     for q in range(1, r + 2):
-        best = np.full((k, k), np.inf)
+        best, layer, node = jnp.full((k, k), jnp.inf), zeros, zeros
         for p in range(q):
-            total = dist[p][:, :, None] + w[index[(p, q)]][None].astype(np.float64)
-            arg = np.argmin(total, axis=1)  # (start, node of q)
-            t = np.take_along_axis(total, arg[:, None, :], axis=1)[:, 0]
+            total = dist[p][:, :, None] + w[index[(p, q)]][None]
+            t, arg = jnp.min(total, axis=1), jnp.argmin(total, axis=1).astype(jnp.int32)
             better = t < best
-            best = np.where(better, t, best)
-            back[q, ..., 0] = np.where(better, p, back[q, ..., 0])
-            back[q, ..., 1] = np.where(better, arg, back[q, ..., 1])
+            best = jnp.where(better, t, best)
+            layer, node = jnp.where(better, p, layer), jnp.where(better, arg, node)
         dist.append(best)
-    return LegDP(dist[-1], back, dist)
+        from_layer.append(layer)
+        from_node.append(node)
+    back = jnp.stack([jnp.stack(from_layer), jnp.stack(from_node)], axis=-1)
+    return LegDP(dist[-1], back, jnp.stack(dist))
 
 
-def leg_path(back: np.ndarray, start: int, end: int) -> list[tuple[int, int]]:
-    """The (layer, node) sequence of the fastest path start -> end (`leg_dp`'s back)."""
+def leg_path(back, start: int, end: int) -> list[tuple[int, int]]:
+    """The (layer, node) sequence of the fastest path start -> end (`leg_dp`'s back; host)."""
+    back = np.asarray(back)
     r1 = back.shape[0] - 1
     path = [(r1, end)]
     while path[-1][0]:
@@ -231,56 +243,66 @@ def leg_path(back: np.ndarray, start: int, end: int) -> list[tuple[int, int]]:
     return path[::-1]
 
 
-def cycle_dp(legs: np.ndarray):
+def cycle_dp(legs):
     """The fastest cycle through M legs (M, K, K) (leg i from tour position i to i + 1) from
-    every start. Returns ((K,) times, (K, M) the node of every tour position), start s in
-    row s."""
+    every start. Returns ((K,) times, (K, M) int32 the node of every tour position), start s
+    in row s."""
     m, k, _ = legs.shape
-    f = legs[0].astype(np.float64)  # (start, node of position 1)
-    back = []
+    f, back = legs[0], []
     for i in range(1, m):
-        total = f[:, :, None] + legs[i][None].astype(np.float64)
-        arg = np.argmin(total, axis=1)
-        back.append(arg)
-        f = np.take_along_axis(total, arg[:, None, :], axis=1)[:, 0]
-    starts = np.arange(k)
-    picks = np.zeros((k, m), int)
-    picks[:, 0] = node = starts
-    for i, arg in zip(range(m - 1, 0, -1), reversed(back), strict=True):
-        node = arg[starts, node]
-        picks[:, i] = node
-    return np.diagonal(f).copy(), picks
+        total = f[:, :, None] + legs[i][None]
+        back.append(jnp.argmin(total, axis=1).astype(jnp.int32))
+        f = jnp.min(total, axis=1)
+    starts = jnp.arange(k, dtype=jnp.int32)
+    cols, node = [starts] + [None] * (m - 1), starts
+    for i in range(m - 1, 0, -1):
+        node = back[i - 1][starts, node]
+        cols[i] = node
+    return jnp.diagonal(f), jnp.stack(cols, axis=1)
 
 
-def min_plus(a, b) -> np.ndarray:
-    """(X, Z) = min_y a[x, y] + b[y, z], NumPy float64."""
-    return np.min(a[:, :, None] + b[None, :, :], axis=1)
+def cycles(w, r: int):
+    """cycle_dp of the legs w (M, B, K, K) (`leg_dp` of each)."""
+    return cycle_dp(jax.vmap(lambda x: leg_dp(x, r).table)(w))
 
 
-def through_bounds(w: np.ndarray, r: int) -> np.ndarray:
+def through_bounds(w, r: int) -> jax.Array:
     """(M, B, K, K) s: for every edge of the legs w (M, B, K, K), the fastest cycle through it
     (one node per layer, legs in order, the cycle closed), where the other edges cost w: with
     lower bounds in w, a lower bound of every cycle that uses the edge."""
     m, _, k, _ = w.shape
-    w = w.astype(np.float64)
     index = {pair: i for i, pair in enumerate(layer_pairs(r))}
-    legs = [leg_dp(w[i], r) for i in range(m)]
-    eye = np.where(np.eye(k, dtype=bool), 0.0, np.inf)
-    out = np.full(w.shape, np.inf)
+    legs = jax.vmap(lambda x: leg_dp(x, r))(w)
+    eye = _identity(k)
+    out = []
     for i in range(m):
         around = eye  # (y at position i + 1, x at position i): the rest of the cycle
         for j in range(1, m):
-            around = min_plus(around, legs[(i + j) % m].table)
+            around = min_plus(around, legs.table[(i + j) % m])
         after = [None] * (r + 2)  # after[q]: (node of layer q, y) fastest to the leg's end
         after[r + 1] = eye
         for q in range(r, -1, -1):
-            after[q] = np.min(
-                [min_plus(w[i, index[(q, t)]], after[t]) for t in range(q + 1, r + 2)], axis=0
+            after[q] = jnp.min(
+                jnp.stack([min_plus(w[i, index[(q, t)]], after[t]) for t in range(q + 1, r + 2)]),
+                axis=0,
             )
+        leg = [None] * len(index)
         for (p, q), e in index.items():
             closing = min_plus(after[q], around)  # (node of q, x)
-            out[i, e] = w[i, e] + min_plus(legs[i].dist[p].T, closing.T)
-    return out
+            leg[e] = w[i, e] + min_plus(legs.dist[i, p].T, closing.T)
+        out.append(jnp.stack(leg))
+    return jnp.stack(out)
+
+
+# batched over P incumbents, r static
+_leg_jit = jax.jit(leg_dp, static_argnums=1)
+_cycles_batch = jax.jit(jax.vmap(cycles, in_axes=(0, None)), static_argnums=1)
+_bounds_batch = jax.jit(jax.vmap(through_bounds, in_axes=(0, None)), static_argnums=1)
+
+
+def fastest(w, r: int) -> np.ndarray:
+    """(P,) the fastest cycle of every incumbent's legs w (P, M, B, K, K)."""
+    return np.asarray(_cycles_batch(jnp.asarray(w, jnp.float32), r)[0]).min(axis=1)
 
 
 def certify_graph(problem: Problem, obs, lay: Layers, samples):
@@ -299,7 +321,6 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
     one, so the DP on the result is exact over the whole graph."""
     a, b, usable = edge_ends(lay)
     r = lay.inter.shape[2]
-    p, m = usable.shape[:2]
     bound = np.where(usable, eq6_times(problem, a, b), np.inf)
     own = np.zeros(usable.shape, bool)
     own[..., 0, 0] = True  # slot 0 to slot 0, every layer pair: the incumbent's path among them
@@ -309,12 +330,13 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
     idx = np.nonzero(own)
     w[idx] = roadmap_lib.certified_times(problem, obs, a[idx], b[idx], samples)
     state[idx] = np.where(np.isfinite(w[idx]), 1, 2)
-    upper = np.asarray([best_cycle(np.where(state[i] == 1, w[i], np.inf), r) for i in range(p)])
+    upper = fastest(np.where(state == 1, w, np.inf), r)
     for stage in (samples[:1], samples[1:]):
-        lower = np.stack(
-            [through_bounds(np.where(state[i] == 2, np.inf, w[i]), r) for i in range(p)]
+        lower = np.asarray(
+            _bounds_batch(jnp.asarray(np.where(state == 2, np.inf, w), jnp.float32), r)
         )
-        useful = (state == 0) & (lower < upper[:, None, None, None, None] - 1e-9)
+        # below U beyond float32 rounding: an edge that can only tie the best is not needed
+        useful = (state == 0) & (lower < upper[:, None, None, None, None] * (1 - 1e-6))
         state[(state == 0) & ~useful] = 2
         idx = np.nonzero(useful)
         if stage and len(idx[0]):
@@ -325,13 +347,8 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
             else:
                 got = roadmap_lib.certified_times(problem, obs, a[idx], b[idx], stage)
                 state[idx] = np.where(np.isfinite(got), 1, 2)
-        upper = np.asarray([best_cycle(np.where(state[i] == 1, w[i], np.inf), r) for i in range(p)])
+        upper = fastest(np.where(state == 1, w, np.inf), r)
     return np.where(state == 1, w, np.inf).astype(np.float32)
-
-
-def best_cycle(w, r: int) -> float:
-    """The time of the fastest cycle through the legs w (M, B, K, K)."""
-    return float(cycle_dp(np.stack([leg_dp(w[i], r).table for i in range(w.shape[0])]))[0].min())
 
 
 def plan_of_cycle(nodes, w, picks, continuous: bool, velocity):
@@ -342,7 +359,7 @@ def plan_of_cycle(nodes, w, picks, continuous: bool, velocity):
     task = np.stack([nodes[i, 0, picks[i]] for i in range(m)]).astype(np.float64)
     inter = []
     for i in range(m):
-        path = leg_path(leg_dp(w[i], r).back, int(picks[i]), int(picks[(i + 1) % m]))
+        path = leg_path(_leg_jit(jnp.asarray(w[i]), r).back, int(picks[i]), int(picks[(i + 1) % m]))
         configs = np.stack([nodes[i, layer, node] for layer, node in path]).astype(np.float64)
         inter.append(legs_lib.fill(continuous, configs, r, velocity))
     return task, np.stack(inter)
@@ -386,15 +403,13 @@ def descend(key, problem: Problem, obs, tour, task, inter, ds: DescentSettings) 
         )
         w = certify_graph(problem, obs, lay, ds.edge_samples)
         nodes, _ = leg_nodes(lay)
+        cycle, picks = (np.asarray(x) for x in _cycles_batch(jnp.asarray(w), r))
         for i in range(p):
-            tables = np.stack([leg_dp(w[i, j], r).table for j in range(w.shape[1])])
-            cycle, picks = cycle_dp(tables)
-            t = float(cycle.min())
+            t = float(cycle[i].min())
             if t < times[i] - 1e-6:
                 times[i] = t
-                task[i], inter[i] = plan_of_cycle(
-                    nodes[i], w[i], picks[np.argmin(cycle)], continuous, velocity
-                )
+                best = picks[i, np.argmin(cycle[i])]
+                task[i], inter[i] = plan_of_cycle(nodes[i], w[i], best, continuous, velocity)
                 improved[i] += 1
             else:
                 sigma[i] *= ds.shrink
