@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbump.model import kinematics
 from jaxbump.model.chromosome import REACH_TOLERANCE, in_limits
 from jaxbump.search import legs as legs_lib
 from jaxbump.search import roadmap as roadmap_lib
@@ -98,8 +99,12 @@ def _task_layer(key, problem: Problem, obs, own, target, fresh, fresh_miss, sigm
     flip = jax.random.bernoulli(key_flip, 0.5, (local,))
     moved = moved.at[:, -1].set(jnp.where(flip, -moved[:, -1], moved[:, -1]))
     near, near_miss = solve_onto(problem, in_limits(problem, moved), target[None, :])
-    # the incumbent's last two joints re-solved, so that its tip is exactly on the point
-    own, own_miss = solve_onto(problem, own, target)
+    # the incumbent as it is when its tip is on the point (so that its certified path stays
+    # certified, and bounds the round), else with its last two joints re-solved onto it
+    solved, solved_miss = solve_onto(problem, own, target)
+    miss = jnp.linalg.norm(kinematics.tip(own, problem.link_lengths, problem.base) - target)
+    on = miss <= 10 * REACH_TOLERANCE
+    own, own_miss = jnp.where(on, own, solved), jnp.where(on, miss, solved_miss)
     configs = jnp.concatenate([own[None], near, fresh])
     miss = jnp.concatenate([own_miss[None], near_miss, fresh_miss])
     ok = (miss <= 10 * REACH_TOLERANCE) & roadmap_lib.free_mask(problem, obs, configs)

@@ -261,7 +261,7 @@ def _move_times(problem: Problem, obs: Obstacles, a, b, samples: int, block: int
 _move_times_jit = jax.jit(_move_times, static_argnums=(4, 5))
 
 
-def certify_once(problem: Problem, obs: Obstacles, a, b, samples: int, block: int = 1024):
+def certify_once(problem: Problem, obs: Obstacles, a, b, samples: int, block: int = 128):
     """((E,) eq. 6 time where certified free with `samples` + 1 poses, else inf; (E,) blocked:
     a pose does not clear) for the moves a -> b (E, n), padded to a power of two blocks so
     that few distinct shapes are compiled."""
@@ -276,7 +276,7 @@ def certify_once(problem: Problem, obs: Obstacles, a, b, samples: int, block: in
     return np.asarray(t)[:count], np.asarray(blocked)[:count]
 
 
-def certified_times(problem: Problem, obs: Obstacles, a, b, samples, block: int = 1024):
+def certified_times(problem: Problem, obs: Obstacles, a, b, samples, block: int = 128):
     """(E,) float32 s: the eq. 6 time of every straight move a -> b (E, n) that is certified
     free (`certify_moves`), inf for the others. `samples` is increasing: every move is tried
     with the first count of poses, and those neither certified nor blocked with the next, so
