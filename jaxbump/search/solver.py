@@ -131,8 +131,9 @@ def _tour_ids(scene: Scene, tour):
 def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
     """Every run's candidates, the DP's and fold plans for the best (cluster-seeded runs), the
     fastest refined; then the roadmap's plans, refined apart ([ga] roadmap > 0, the tour not
-    fixed). They join last, so they take no place among the candidates refined before them:
-    with the roadmap a solve's pool holds every candidate it holds without."""
+    fixed), and the layered descent's plans of the pool's fastest tours ([ga] descent > 0).
+    They join last, so they take no place among the candidates refined before them: with the
+    roadmap or the descent a solve's pool holds every candidate it holds without."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
     if s.refine_pool and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
