@@ -106,7 +106,9 @@ def best_tours(key, leg_time, m: int, k: int, rs: RoadmapSettings):
     return np.asarray(tours), np.asarray(times)
 
 
-def _distinct_tours(tours, times, count: int):
+def distinct_tours(tours, times, count: int) -> list[int]:
+    """The rows of the first `count` distinct tours (T, M) in order, up to the first
+    non-finite time."""
     seen, keep = set(), []
     for i, tour in enumerate(tours):
         if not np.isfinite(times[i]):
@@ -187,7 +189,7 @@ def discrete_plans(key, scene: Scene, problem: Problem, rs: RoadmapSettings) -> 
     tours, times = best_tours(key_tours, legs.time, m, k, rs)
     lap("tours")
     chroms, found = [], []
-    for i in _distinct_tours(tours, times, rs.plans):
+    for i in distinct_tours(tours, times, rs.plans):
         task, inter, t = plan_of(scene, roadmap, legs, tours[i], k)
         chroms.append(keyed(problem, tours[i], task, inter))
         found.append(t)

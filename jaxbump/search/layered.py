@@ -187,14 +187,6 @@ def edge_ends(lay: Layers):
     return a, b, usable
 
 
-def eq6_times(problem: Problem, a, b) -> np.ndarray:
-    """eq. 6 of the moves a -> b (..., n), NumPy."""
-    delta = b - a
-    if bool(problem.continuous):
-        delta = np.mod(delta + np.pi, 2 * np.pi) - np.pi
-    return np.max(np.abs(delta) / np.asarray(problem.joint_velocity), axis=-1)
-
-
 class LegDP(NamedTuple):
     """The fastest paths through one leg's layers. table: (K, K) from every node of layer 0 to
     every node of layer r + 1; back: (r + 2, K, K, 2) int32, for (start, node of layer q), the
@@ -211,8 +203,8 @@ def _identity(k: int) -> jax.Array:
 
 
 def min_plus(a, b) -> jax.Array:
-    """(X, Z) = min_y a[x, y] + b[y, z]."""
-    return jnp.min(a[:, :, None] + b[None, :, :], axis=1)
+    """(X, Z) = min_y a[x, y] + b[y, z]: `legs.min_plus` in one block (K rows are few)."""
+    return legs_lib.min_plus(a, b, a.shape[0])
 
 
 def leg_dp(w, r: int) -> LegDP:
@@ -326,7 +318,7 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
     one, so the DP on the result is exact over the whole graph."""
     a, b, usable = edge_ends(lay)
     r = lay.inter.shape[2]
-    bound = np.where(usable, eq6_times(problem, a, b), np.inf)
+    bound = np.where(usable, np.asarray(roadmap_lib.move_time(problem, a, b)), np.inf)
     own = np.zeros(usable.shape, bool)
     own[..., 0, 0] = True  # slot 0 to slot 0, every layer pair: the incumbent's path among them
     own &= usable

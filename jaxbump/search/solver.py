@@ -154,14 +154,11 @@ def _descent_plans(key, j: runs_lib.Job, pool):
     s, problem, config = j.settings, j.problem, j.config
     _, violations, times = (np.asarray(x) for x in cand.pool_terms(problem, pool, config))
     order = np.lexsort((times, violations > cand.REFINE_VIOLATION))
-    picks, seen = [], set()
-    tours = np.asarray(pool.tour)
-    for i in order:
-        if np.isfinite(times[i]) and tuple(tours[i]) not in seen:
-            seen.add(tuple(tours[i]))
-            picks.append(int(i))
-        if len(picks) == s.descent:
-            break
+    order = order[np.isfinite(times[order])]
+    tours = np.asarray(pool.tour)[order]
+    picks = order[discrete.distinct_tours(tours, times[order], s.descent)]
+    if not picks.size:
+        return cand.rows(pool, np.zeros(0, int))
     plans = jax.vmap(lambda c: chrom_lib.decode(problem, c, config.encoding))(
         cand.rows(pool, np.asarray(picks))
     )
