@@ -92,17 +92,18 @@ def test_choose_without_a_collision_free_candidate_returns_the_searchs_first(poo
 def test_refine_pool_refines_the_fastest_distinct_candidates_the_search_finds_clear(pool_and_scene):
     scene, problem, config, pool, facts = pool_and_scene
     k = 4
+    how = pool_lib.refinement_of(settings_lib.of_scene(scene))._replace(steps=25)
     # a duplicate of the fastest clear candidate: refined once, not twice
     energy, violation = (
         np.asarray(x)
         for x in jax.jit(evaluation.population_terms, static_argnums=2)(problem, pool, config)
     )
     times = np.array([t for _, _, t in facts])  # the oracle's (NumPy) cycle times
-    clear = violation <= pool_lib.REFINE_VIOLATION
+    clear = violation <= how.violation
     assert clear.sum() > k and (~clear).any() and (times[~clear] < times[clear].max()).any()
     expected = [int(i) for i in np.argsort(np.where(clear, times, np.inf))[:k]]
     doubled = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[expected[0]][None]]), pool)
-    out = pool_lib.refine_pool(problem, config, doubled, k, steps=25)
+    out = pool_lib.refine_pool(problem, config, doubled, k, how)
     size = doubled.tour.shape[0]
     assert out.tour.shape[0] == size + k
     for leaf, given in zip(out, doubled, strict=True):
@@ -110,7 +111,7 @@ def test_refine_pool_refines_the_fastest_distinct_candidates_the_search_finds_cl
     refined = chrom_lib.take(out, jnp.arange(size, size + k))
     np.testing.assert_array_equal(np.asarray(refined.tour), np.asarray(pool.tour)[expected])
     # k not a multiple of REFINE_BATCH: k rows come back, the first batch the same as above
-    six = pool_lib.refine_pool(problem, config, doubled, 6, steps=25)
+    six = pool_lib.refine_pool(problem, config, doubled, 6, how)
     assert pool_lib.REFINE_BATCH == 4 and six.tour.shape[0] == size + 6
     for a, b in zip(six, out, strict=True):
         np.testing.assert_array_equal(np.asarray(a[: size + k]), np.asarray(b))
@@ -135,15 +136,13 @@ def arm_tips(scene, task_configs):
     return np.stack([arm_points(scene, t)[:, -1] for t in task_configs])
 
 
-def test_final_dp_plans_join_the_pool_refined(pool_and_scene, monkeypatch):
-    """_with_dp_plans, one round: the pool unchanged, then FINAL_DP_PLANS DP plans on the best
-    candidate's tour and the same plans refined: every tip on its point (the oracle's
-    kinematics), the refined ones at or below their starts by the search energy."""
+def test_final_dp_plans_join_the_pool_refined(pool_and_scene):
+    """with_dp_plans without fold plans: the pool unchanged, then [ga] final_dp_plans DP plans
+    on the best candidate's tour and the same plans refined: every tip on its point (the
+    oracle's kinematics), the refined ones at or below their starts by the search energy."""
     scene, problem, config, pool, _ = pool_and_scene
-    monkeypatch.setattr(pool_lib, "FINAL_DP_PLANS", 3)
-    monkeypatch.setattr(pool_lib, "FINAL_DP_ROUNDS", 1)
-    monkeypatch.setattr(pool_lib, "FINAL_FOLD_PLANS", False)
-    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)  # refinement: the short steps
+    # refinement: the short steps
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8, final_dp_plans=3, fold_plans=0)
     out = pool_lib.with_dp_plans(jax.random.key(1), problem, config, pool, s)
     size = pool.tour.shape[0]
     assert out.tour.shape[0] == size + 6
@@ -163,49 +162,8 @@ def test_final_dp_plans_join_the_pool_refined(pool_and_scene, monkeypatch):
     e_new, violation_new = (np.asarray(x) for x in terms(problem, new, config))
     # refine_pool() takes its starts fastest-clear first: the refined row j refines start order[j]
     times = np.array([_oracle(scene, chrom_lib.take(plans, i))[2] for i in range(3)])
-    order = np.lexsort((times, violation_new[:3] > pool_lib.REFINE_VIOLATION))
+    order = np.lexsort((times, violation_new[:3] > s.refine_pool_violation))
     np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)
-
-
-def test_final_dp_rounds_start_from_the_best_so_far_and_stop_when_idle(pool_and_scene, monkeypatch):
-    """_with_dp_plans' rounds: round i + 1 re-plans the best of round i's rows and the best
-    before (the search's order), and the loop stops after FINAL_DP_PATIENCE rounds in a row
-    that find nothing better. The DP and the refinement are stubbed (the DP hands out given rows,
-    the refinement returns them twice), so only the loop is under test."""
-    scene, problem, config, pool, _ = pool_and_scene
-    terms = jax.jit(evaluation.population_terms, static_argnums=2)
-    energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
-    order = np.argsort(np.asarray(constraint.order_key(energy, violation, config)), kind="stable")
-    best, worst = chrom_lib.take(pool, int(order[0])), chrom_lib.take(pool, int(order[-1]))
-    rest = chrom_lib.take(pool, jnp.asarray(order[1:]))  # the pool without its best
-    seen = []
-
-    def fake_dp(key, problem, chrom, num, motion, detours, top):
-        seen.append(chrom)
-        row = best if len(seen) == 1 else worst  # round 0 finds the held-out best
-        return jax.tree_util.tree_map(lambda x: jnp.stack([x] * top), row), jnp.zeros(top)
-
-    def fake_refine(problem, config, plans, k, steps=0):
-        return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:k]]), plans)
-
-    monkeypatch.setattr(pool_lib.cluster, "seed_plans_jit", fake_dp)
-    monkeypatch.setattr(pool_lib, "refine_pool", fake_refine)
-    monkeypatch.setattr(pool_lib, "FINAL_DP_PLANS", 2)
-    monkeypatch.setattr(pool_lib, "FINAL_DP_ROUNDS", 10)
-    monkeypatch.setattr(pool_lib, "FINAL_DP_PATIENCE", 3)
-    monkeypatch.setattr(pool_lib, "FINAL_FOLD_PLANS", False)
-    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8)
-    out = pool_lib.with_dp_plans(jax.random.key(1), problem, config, rest, s)
-    assert len(seen) == 1 + 3  # one round that improves, then three idle ones
-    starts = [np.asarray(c.task) for c in seen]
-    np.testing.assert_array_equal(starts[0], np.asarray(rest.task[0]))  # the given pool's best
-    for later in starts[1:]:
-        np.testing.assert_array_equal(later, np.asarray(best.task))  # the better one found
-    assert out.tour.shape[0] == rest.tour.shape[0] + 4 * 2 * 2
-    monkeypatch.setattr(pool_lib, "FINAL_DP_PATIENCE", 20)
-    seen.clear()
-    pool_lib.with_dp_plans(jax.random.key(1), problem, config, rest, s)
-    assert len(seen) == 10  # never idle long enough: every round runs
 
 
 def test_fold_plans_join_the_pool_refined(pool_and_scene):
@@ -218,9 +176,7 @@ def test_fold_plans_join_the_pool_refined(pool_and_scene):
     key = jax.random.key(2)
     out = pool_lib.with_fold_plans(key, problem, config, pool, best, s)
     cluster = pool_lib.cluster
-    _, costs = cluster.fold_plans_jit(
-        key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
-    )
+    _, costs = cluster.fold_plans_jit(key, problem, best, 8, cluster.legs_of(s))
     found = int(np.isfinite(np.asarray(costs)).sum())
     size = pool.tour.shape[0]
     assert found >= 1 and out.tour.shape[0] == size + 2 * found
@@ -244,9 +200,7 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     best = chrom_lib.take(pool, 8)
     key = jax.random.key(2)
     cluster = pool_lib.cluster
-    every, costs = cluster.fold_plans_jit(
-        key, problem, best, 8, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
-    )
+    every, costs = cluster.fold_plans_jit(key, problem, best, 8, cluster.legs_of(s))
     costs = np.asarray(costs)
     finite = np.flatnonzero(np.isfinite(costs))
     assert finite.size >= 3

@@ -12,10 +12,11 @@ from hypothesis import strategies as st
 
 from jaxbump import load_scene
 from jaxbump.evolution import ga
+from jaxbump.evolution import settings as settings_lib
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import kinematics, objective
 from jaxbump.model.chromosome import decode, random_chromosome, repair
-from jaxbump.search import cluster, pool
+from jaxbump.search import cluster
 from jaxbump.world.problem import make_problem
 
 dp = jax.jit(cluster.cycle_dp)
@@ -27,9 +28,14 @@ random_repaired = jax.jit(
 )
 leg_cost = jax.jit(cluster.leg_cost, static_argnums=4)
 search_terms = jax.jit(chrom_lib.search_terms, static_argnums=2)  # one program, not one per op
-# The cluster DP's sizes in a solve at conftest.SMALL (cluster_seed candidates per task, motion
-# samples, detours): the tests below on Scene II share the pinned test's compiled programs.
-SOLVE_DP = (SMALL["cluster_seed"], cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS)
+
+
+def solve_dp(scene):
+    """The cluster DP's sizes in a solve of `scene` at conftest.SMALL (cluster_seed candidates
+    per task, the seed's Legs): the tests below on Scene II share the pinned test's compiled
+    programs."""
+    s = settings_lib.of_scene(scene, **SMALL)
+    return s.cluster_seed, cluster.legs_of(s)
 
 
 def _cycle_cost(node, edge, x):
@@ -189,10 +195,11 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
     r = scene.intermediate
-    num, samples, _ = SOLVE_DP  # test_seed_plans' seed_plan program
+    num, dp_legs = solve_dp(scene)  # test_seed_plans' seed_plan program
+    samples = dp_legs.motion_samples
     for k in jax.random.split(jax.random.key(11), 2):
         chrom = random_repaired(k, problem, r)
-        seeded, cost = cluster.seed_plan_jit(k, problem, chrom, num, samples)
+        seeded, cost = cluster.seed_plan_jit(k, problem, chrom, num, dp_legs)
         np.testing.assert_array_equal(np.asarray(seeded.tour), np.asarray(chrom.tour))
         direct = chrom._replace(inter=jnp.zeros_like(chrom.inter))
         task = direct.task[direct.tour]
@@ -229,9 +236,9 @@ def test_seed_plans_are_the_cheapest_cycles_through_distinct_starts(configs):
     problem = make_problem(scene)
     chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
     key = jax.random.key(8)
-    top = pool.FINAL_DP_PLANS
-    plans, costs = cluster.seed_plans_jit(key, problem, chrom, *SOLVE_DP, top)
-    one, cost = cluster.seed_plan_jit(key, problem, chrom, *SOLVE_DP[:2])
+    top = settings_lib.of_scene(scene).final_dp_plans
+    plans, costs = cluster.seed_plans_jit(key, problem, chrom, *solve_dp(scene), top)
+    one, cost = cluster.seed_plan_jit(key, problem, chrom, *solve_dp(scene))
     costs = np.asarray(costs)
     assert costs.shape == (top,) and (np.diff(costs) >= 0).all()
     assert abs(float(cost) - costs[0]) <= 1e-6 * costs[0]
@@ -270,9 +277,9 @@ def test_fold_plans_are_the_cheapest_cycle_of_every_signature(configs):
     problem = make_problem(scene)
     chrom = random_repaired(jax.random.key(4), problem, scene.intermediate)
     key = jax.random.key(3)
-    plans, costs = cluster.fold_plans_jit(key, problem, chrom, *SOLVE_DP)
-    legs = jax.jit(cluster._tour_legs, static_argnums=(3, 4, 5))
-    cands, node, _, edge, _ = (np.asarray(x) for x in legs(key, problem, chrom, *SOLVE_DP))
+    plans, costs = cluster.fold_plans_jit(key, problem, chrom, *solve_dp(scene))
+    legs = jax.jit(cluster._tour_legs, static_argnums=(3, 4))
+    cands, node, _, edge, _ = (np.asarray(x) for x in legs(key, problem, chrom, *solve_dp(scene)))
     folds = np.asarray(cluster.fold_signature(jnp.asarray(cands)))
     m, c = node.shape
     best = {}
@@ -311,7 +318,7 @@ def test_pruned_detours_only_lose_on_slow_colliding_legs(configs):
     r, n = scene.intermediate, problem.num_joints
     k1, k2 = jax.random.split(jax.random.key(2))
     configs_, _ = cluster.coherent_candidates(k1, problem, problem.tasks, 12)
-    offsets = cluster.DETOUR_SIGMA * jax.random.normal(k2, (8, r, n))
+    offsets = 0.15 * jax.random.normal(k2, (8, r, n))
     offsets = offsets.at[0].set(0.0)
     price = jnp.float32(cluster.VIOLATION_PRICE)
     edges = jax.jit(cluster.detour_edges, static_argnums=(3, 5))
@@ -336,12 +343,12 @@ def test_screened_tours_are_every_order_up_to_seven_points_and_neighbours_above(
     the tour, its 2-opt and or-opt neighbours, each a permutation, all distinct."""
     for m in (3, 4, 7):
         tour = jnp.asarray(np.random.default_rng(m).permutation(m), jnp.int32)
-        rows = np.asarray(cluster.screened_tours(tour))
+        rows = np.asarray(cluster.screened_tours(tour, 720))
         assert len(rows) == len(list(itertools.permutations(range(m - 1))))
         assert (rows[0] == np.asarray(tour)).all() and (rows[:, 0] == int(tour[0])).all()
         assert len({tuple(r) for r in rows}) == len(rows)
     tour = jnp.asarray([4, 0, 7, 2, 8, 1, 3, 6, 5], jnp.int32)
-    rows = np.asarray(cluster.screened_tours(tour))
+    rows = np.asarray(cluster.screened_tours(tour, 720))
     assert (rows[0] == np.asarray(tour)).all() and len({tuple(r) for r in rows}) == len(rows)
     assert all(sorted(r) == list(range(9)) for r in rows.tolist())
     t = np.asarray(tour).tolist()
@@ -358,18 +365,13 @@ def test_screen_costs_every_tour_as_seed_plan_does(configs):
     problem = make_problem(scene)
     chrom = random_repaired(jax.random.key(5), problem, 2)
     key = jax.random.key(9)
-    tours, costs = cluster.screen_tours_jit(key, problem, chrom)
+    screen = cluster.screen_of(settings_lib.of_scene(scene))
+    tours, costs = cluster.screen_tours_jit(key, problem, chrom, screen)
     assert tours.shape == (6, 4)
-    plan = jax.jit(cluster.seed_plan, static_argnums=(3, 4, 5))
+    plan = jax.jit(cluster.seed_plan, static_argnums=(3, 4))
     for t, c in zip(np.asarray(tours), np.asarray(costs), strict=True):
-        _, want = plan(
-            key,
-            problem,
-            chrom._replace(tour=jnp.asarray(t)),
-            cluster.SCREEN_CANDIDATES,
-            cluster.SCREEN_MOTION_SAMPLES,
-            cluster.SCREEN_DETOURS,
-        )
+        tour = chrom._replace(tour=jnp.asarray(t))
+        _, want = plan(key, problem, tour, screen.candidates, screen.legs)
         assert abs(float(c) - float(want)) <= 1e-5 * float(want)
     rng = np.random.default_rng(0)
     node, edge = rng.random((5, 6)), rng.random((5, 6, 6))

@@ -58,7 +58,7 @@ def test_a_colliding_plan_exits_3_without_a_trajectory(tmp_path, capsys):
     assert "every task point has collision-free configurations" in err
     doc = json.loads((out / "result.json").read_text())
     assert doc["collision_free"] is False
-    # one run of 10 generations, then the retry (solve.RETRY_MOTION_FACTOR): 10 more
+    # one run of 10 generations, then the retry ([ga] retry_motion_factor): 10 more
     assert doc["generations"] == 20
     assert collides(load_scene(scene_file), doc)  # independently: it does collide
     assert not (out / "trajectory.csv").exists()

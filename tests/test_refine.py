@@ -102,7 +102,7 @@ def test_refinement_lowers_e_on_a_fixed_tour(scene3, optimizer):
     k = pool.REFINE_BATCH
     if optimizer == "adam":  # the solve's refinement at conftest.SMALL: the pinned test's program
         resolved = resolve(scene3, **SMALL)
-        config = pool.pool_refine_config(resolved.config, pool.pool_refine_steps(resolved.settings))
+        config = pool.pool_refine_config(resolved.config, pool.refinement_of(resolved.settings))
     else:
         config = gradient.RefineConfig(steps=30, optimizer=optimizer, motion_samples=4)
     chroms = repaired(problem, scene3, k, seed=1)

@@ -232,14 +232,55 @@ def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int
 
 # ---- the seed between runs: coherent candidates and legs with detours ----
 
-# Offsets of the sampled detours (radians, N(0, DETOUR_SIGMA^2) per joint and intermediate);
-# detour 0 is the direct move.
-DETOUR_SIGMA = 0.15
-# seed_plan tries the detours on the C^2 / DETOUR_PRUNE colliding legs of a layer whose direct
-# move is fastest (`detour_edges` keep). With 128 coherent candidates and 3 keys
-# it gives the same DP cost as trying every leg on Scene II and III, 4x and 5x faster (9.5 -> 2.4 s,
-# 16.6 -> 3.3 s); C^2 / 16 lost 1% on one Scene II key.
-DETOUR_PRUNE = 8
+
+class Legs(NamedTuple):
+    """How the seed's DP costs the legs between candidates (static: a hashable jit argument).
+
+    motion_samples: configurations inside every move where Flat is measured.
+    detours:        D offsets a leg is tried with: the direct move, the chromosome's own
+                    offsets and D - 1 sampled ones.
+    sigma:          rad: the sampled offsets are N(0, sigma^2) per joint and intermediate.
+    prune:          the detours are tried on the C^2 / prune colliding legs of a layer whose
+                    direct move is fastest (`detour_edges` keep). With 128 coherent candidates
+                    and 3 keys, 8 gives the same DP cost as trying every leg on Scenes II and
+                    III, 4x and 5x faster (9.5 -> 2.4 s, 16.6 -> 3.3 s); 16 lost 1% on one
+                    Scene II key.
+    """
+
+    motion_samples: int
+    detours: int
+    sigma: float
+    prune: int
+
+
+def legs_of(s, motion_samples: int | None = None) -> Legs:
+    """The seed's Legs from Settings `s` ([ga] dp_motion_samples, dp_detours, dp_detour_sigma,
+    dp_detour_prune); `motion_samples` replaces dp_motion_samples (the screen's)."""
+    samples = s.dp_motion_samples if motion_samples is None else motion_samples
+    return Legs(int(samples), int(s.dp_detours), float(s.dp_detour_sigma), int(s.dp_detour_prune))
+
+
+class Screen(NamedTuple):
+    """How `screen_tours` costs the tours next to a run's best one (static).
+
+    candidates: C candidates per task (the chromosome's own and coherent ones).
+    legs:       its legs (`Legs`, fewer motion samples than the seed's).
+    all_tours:  every order of positions 1..M-1 is costed while (M - 1)! is at most this
+                (720: M <= 7); above, the 2-opt and or-opt neighbours of the run's best tour.
+    """
+
+    candidates: int
+    legs: Legs
+    all_tours: int
+
+
+def screen_of(s) -> Screen:
+    """The screen's settings from Settings `s` ([ga] screen_candidates, screen_motion_samples,
+    screen_all_tours and the seed's detours)."""
+    legs = legs_of(s, s.screen_motion_samples)
+    return Screen(int(s.screen_candidates), legs, int(s.screen_all_tours))
+
+
 # Damped-least-squares steps (and damping) of `project_onto`.
 PROJECT_STEPS = 30
 PROJECT_DAMPING = 1e-3
@@ -355,51 +396,41 @@ def cycle_cost(node, edge):
     return jnp.min(paths + edge[m - 1].T)
 
 
-def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, detours: int, own_inter):
+def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, legs: Legs, own_inter):
     """What `seed_plan` and `screen_tours` give the cycle DP, from one key: the candidates
     (T, num, n) (`own` (T, n) in slot 0, num - 1 coherent ones for `targets` (T, 2)), their
     node violations, the detours (D + M, r, n): the direct move, the chromosome's own keyed
     offsets `own_inter` (M, r, n) (so slot 0's cycle costs no more than the chromosome's own
-    legs) and D - 1 sampled offsets of r intermediates, the violation price and the pruning's
-    `keep`."""
+    legs) and D - 1 sampled offsets of r intermediates (`legs`), the violation price and the
+    pruning's `keep`."""
     key_q, key_d = jax.random.split(key)
     coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
     configs, node = _with_own(problem, own, targets, coherent, miss)
-    shape = (detours - 1, r, own.shape[-1])
-    sampled = DETOUR_SIGMA * jax.random.normal(key_d, shape, configs.dtype)
+    shape = (legs.detours - 1, r, own.shape[-1])
+    sampled = legs.sigma * jax.random.normal(key_d, shape, configs.dtype)
     offsets = jnp.concatenate(
         [jnp.zeros_like(sampled[:1]), own_inter.astype(configs.dtype), sampled]
     )
     price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
-    return configs, node, offsets, price, max(1, num * num // DETOUR_PRUNE)
+    return configs, node, offsets, price, max(1, num * num // legs.prune)
 
 
-def seed_plans(
-    key,
-    problem: Problem,
-    chrom: Chromosome,
-    num: int,
-    motion_samples: int,
-    detours: int = 16,
-    top: int = 1,
-):
+def seed_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, top: int = 1):
     """`top` keyed chromosomes for `chrom`'s tour from `num` - 1 coherent candidates per task
     plus the chromosome's own configurations (slot 0): the cheapest cycles through `top`
     different candidates at tour position 0 (`cycle_dp_all`), cheapest first, over legs with
-    `detours` sampled detours (`detour_edges`, the direct move among them, tried on the fastest
-    1 / DETOUR_PRUNE of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
+    `legs.detours` detours (`detour_edges`, the direct move among them, tried on the fastest
+    1 / legs.prune of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
     (Chromosome with a leading axis `top`, their DP costs (top,): time s + VIOLATION_PRICE x
     violation)."""
-    configs, node, offsets, edge, which = _tour_legs(
-        key, problem, chrom, num, motion_samples, detours
-    )
+    configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs)
     choices, totals = cycle_dp_all(node, edge)
     order = jnp.argsort(totals, stable=True)[:top]  # the first of equals, as cycle_dp
     plans = jax.vmap(lambda c: _plan_of(chrom, configs, offsets, which, c))(choices[order])
     return plans, totals[order]
 
 
-def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, motion_samples, detours):
+def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
     """The cycle DP's inputs for `chrom`'s tour (`_dp_inputs`, `detour_edges`): candidates
     (M, num, n) in tour order, node costs (M, num) and edges (M, num, num) both in seconds
     (violation priced), the detours' offsets (D, r, n) and which detour each edge takes."""
@@ -411,10 +442,10 @@ def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, motion_sample
         problem.tasks[chrom.tour],
         r,
         num,
-        detours,
+        legs,
         chrom.inter,
     )
-    edge, which = detour_edges(problem, configs, offsets, motion_samples, price, keep)
+    edge, which = detour_edges(problem, configs, offsets, legs.motion_samples, price, keep)
     return configs, price * node, offsets, edge, which
 
 
@@ -438,9 +469,7 @@ def fold_signature(configs) -> jax.Array:
     return bent.astype(jnp.int32) @ (2 ** jnp.arange(configs.shape[-1] - 1, dtype=jnp.int32))
 
 
-def fold_plans(
-    key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
-):
+def fold_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
     """One keyed chromosome per fold signature for `chrom`'s tour: the cheapest cycle (the
     cycle DP) whose candidate at every tour position has signature s (`fold_signature`), over
     the candidates and legs `seed_plans` uses with the same arguments. `seed_plans` ranks all
@@ -448,9 +477,7 @@ def fold_plans(
     configurations, whose legs its own offsets fit; here every posture family gets a plan for
     the refinement to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
     VIOLATION_PRICE x violation, inf where some position has no candidate of signature s)."""
-    configs, node, offsets, edge, which = _tour_legs(
-        key, problem, chrom, num, motion_samples, detours
-    )
+    configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs)
     folds = fold_signature(configs)  # (M, C)
 
     def plan(s):
@@ -460,43 +487,26 @@ def fold_plans(
     return jax.vmap(plan)(jnp.arange(2 ** (problem.num_joints - 1)))
 
 
-def seed_plan(
-    key, problem: Problem, chrom: Chromosome, num: int, motion_samples: int, detours: int = 16
-):
+def seed_plan(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
     """A keyed chromosome for `chrom`'s tour: `seed_plans`' cheapest. Returns
     (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
-    plans, costs = seed_plans(key, problem, chrom, num, motion_samples, detours, 1)
+    plans, costs = seed_plans(key, problem, chrom, num, legs, 1)
     return jax.tree_util.tree_map(lambda x: x[0], plans), costs[0]
 
 
-seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4, 5))
-seed_plans_jit = jax.jit(seed_plans, static_argnums=(3, 4, 5, 6))
-fold_plans_jit = jax.jit(fold_plans, static_argnums=(3, 4, 5))
+seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4))
+seed_plans_jit = jax.jit(seed_plans, static_argnums=(3, 4, 5))
+fold_plans_jit = jax.jit(fold_plans, static_argnums=(3, 4))
 
 
-# Screening of the tours next to the run's best one: candidates per task, motion samples and
-# detours per leg of its small seed_plan.
-SCREEN_CANDIDATES = 64
-SCREEN_MOTION_SAMPLES = 4
-SCREEN_DETOURS = 16
-# How many of the best screened tours get the full seed_plan (the cheapest plan wins); 2
-# measured no better on Scene II seeds 3-4 (9.52, 9.69 s against 9.25, 9.48 with 1).
-SCREEN_FINALISTS = 1
-# Motion samples per move of the full seed_plan (the next run checks 16 and mends the rest).
-SEED_MOTION_SAMPLES = 8
-# Up to this many orders of positions 1..M-1 ((M - 1)! <= MAX_ALL_TOURS: M <= 7) the screen
-# costs every tour; above, the 2-opt and or-opt neighbours of the run's best tour.
-MAX_ALL_TOURS = 720
-
-
-def screened_tours(tour) -> jax.Array:
+def screened_tours(tour, all_tours: int) -> jax.Array:
     """(T, M) int32: `tour` (M,) first, then the other tours the screen costs. Position 0
     stays (each cycle appears once per direction: legs with detours cost differently either
-    way). Every order of the other positions when there are at most MAX_ALL_TOURS of them;
+    way). Every order of the other positions when there are at most `all_tours` of them;
     else every tour one 2-opt move (a segment of positions 1..M-1 reversed) or one or-opt move
     (one position moved elsewhere) away. Static shapes: T depends on M only."""
     m = tour.shape[0]
-    if math.factorial(m - 1) <= MAX_ALL_TOURS:
+    if math.factorial(m - 1) <= all_tours:
         rows = [(0, *p) for p in itertools.permutations(range(1, m))]  # the identity first
     else:
         rows = [tuple(range(m))]
@@ -514,22 +524,21 @@ def screened_tours(tour) -> jax.Array:
     return tour[jnp.asarray(rows)].astype(jnp.int32)
 
 
-def screen_tours(key, problem: Problem, chrom: Chromosome):
+def screen_tours(key, problem: Problem, chrom: Chromosome, screen: Screen):
     """(tours (T, M), DP costs (T,)): `chrom`'s tour and the other `screened_tours`, each
-    costed by the cycle DP over the same SCREEN_CANDIDATES candidates per task (the
-    chromosome's own configuration and coherent ones) with SCREEN_MOTION_SAMPLES motion samples
-    and SCREEN_DETOURS sampled detours per leg (pruned as in `seed_plan`). The legs are costed
+    costed by the cycle DP over the same `screen.candidates` candidates per task (the
+    chromosome's own configuration and coherent ones) with the legs of `screen.legs` (pruned
+    as in `seed_plan`). The legs are costed
     once per ordered pair of tasks, M (M - 1) layers of C^2 (what costing the M legs of M - 1
     tours would take), and every tour's cost is then a min-plus product over its legs."""
-    (m, r), c = chrom.inter.shape[:2], SCREEN_CANDIDATES
-    tours = screened_tours(chrom.tour)
+    (m, r), c = chrom.inter.shape[:2], screen.candidates
+    tours = screened_tours(chrom.tour, screen.all_tours)
     configs, node, offsets, price, keep = _dp_inputs(
-        key, problem, chrom.task, problem.tasks, r, c, SCREEN_DETOURS, chrom.inter
+        key, problem, chrom.task, problem.tasks, r, c, screen.legs, chrom.inter
     )  # in task order: the same candidates and detours as seed_plan's on any tour
     src, dst = np.nonzero(~np.eye(m, dtype=bool))
-    pair, _ = layer_edges(
-        problem, configs[src], configs[dst], offsets, SCREEN_MOTION_SAMPLES, price, keep
-    )
+    samples = screen.legs.motion_samples
+    pair, _ = layer_edges(problem, configs[src], configs[dst], offsets, samples, price, keep)
     edge = jnp.full((m, m, c, c), jnp.inf, pair.dtype).at[src, dst].set(pair)
 
     def cost(tour):
@@ -538,4 +547,4 @@ def screen_tours(key, problem: Problem, chrom: Chromosome):
     return tours, jax.lax.map(cost, tours, batch_size=8)
 
 
-screen_tours_jit = jax.jit(screen_tours)
+screen_tours_jit = jax.jit(screen_tours, static_argnums=3)

@@ -1,6 +1,6 @@
 """A solve's candidates and the choice among them.
 
-Every run's best individuals are candidates (NUM_CANDIDATES a run). A cluster-seeded run k + 1
+Every run's best individuals are candidates ([ga] candidates a run). A cluster-seeded run k + 1
 starts from the cluster DP's plans for run k's best on a screened tour (`with_cluster_seed`),
 after run k's candidates are refined (`refined_best`). Before the choice, the DP's plans for
 the best candidate and its fold plans (one posture family each) join the pool
@@ -10,6 +10,8 @@ collision-free and on every task point.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,27 +27,19 @@ from jaxbump.model.chromosome import Chromosome, as_rows, take
 from jaxbump.search import cluster
 from jaxbump.world.scene import Scene
 
-# Each run's best individuals that join the candidates (`choose` checks them exactly, fastest
-# first, until one is collision-free and on every task point): the fastest feasible plan of a
-# run is often not its lowest E.
-NUM_CANDIDATES = 32
-# The refinement before the choice ([ga] refine_pool = K candidates): REFINE_STEPS Adam steps
-# (REFINE_SHORT_STEPS when the GA's generations are fewer) of the gradient refinement
-# (gradient.refine) at REFINE_LEARNING_RATE (rad, decayed to a tenth).
-# On Scene II's ten default plans 100 steps at 0.01 took them 4.2% down
-# (median), 300 at 0.03 6.9%, 1000 at 0.003 7.3%.
-REFINE_STEPS = 300
-REFINE_SHORT_STEPS = 20
-REFINE_LEARNING_RATE = 0.03
-# The candidates the refinement takes first: search violation at most this (10 x ga's
-# FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe).
-REFINE_VIOLATION = 1e-3
-# Polish every run's candidates before the cluster seed re-plans its best, too: the
-# REFINE_BETWEEN_RUNS_K fastest (at most [ga] refine_pool). Seeds 0-9 at 300 generations:
-# K = 4 against 16 takes Scene II's median 4.455 -> 4.270 s and Scene III's
-# 6.030 -> 5.664 s, worst 4.763 -> 4.763 and 6.467 -> 6.378, for 5-9 s less a solve.
-REFINE_BETWEEN_RUNS = True
-REFINE_BETWEEN_RUNS_K = 4
+# The settings read here are [ga] keys (docs/formats.md; the measurements behind their
+# defaults are in docs/algorithm.md, "What the default adds"):
+# - candidates: each run's best individuals that join the pool (`choose` checks them exactly,
+#   fastest first): the fastest feasible plan of a run is often not its lowest E;
+# - refine_pool_steps / refine_pool_short_steps / refine_pool_rate: the refinement's Adam steps
+#   (the short count when the GA runs fewer generations) and step (rad, decayed to a tenth);
+# - refine_pool_violation: the refinement takes candidates at most this violation first (10 x
+#   ga's FEASIBLE_VIOLATION: plans the exact checker finds clear can touch a bump's fringe);
+# - refine_between_runs: every run's fastest this many (at most refine_pool) are refined before
+#   the cluster seed re-plans its best (0: not);
+# - cluster_seed_plans, final_dp_plans, fold_plans: how many of the cluster DP's plans seed a
+#   run, join the pool at the end, and how many fold plans are refined.
+
 # The refinement refines its K candidates REFINE_BATCH at a time (vmapped), so that one compiled
 # refinement serves both refinements (K = 4 and 16), whatever K: 7 s less compilation a scene.
 REFINE_BATCH = 4
@@ -87,27 +81,37 @@ def one_row(chrom: chrom_lib.Chromosome) -> chrom_lib.Chromosome:
     return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[None], chrom))
 
 
-def pool_refine_steps(s: Settings) -> int:
-    """REFINE_STEPS, or REFINE_SHORT_STEPS when the GA runs fewer generations than that: a
-    short search gets a short refinement (a quick look at 10 generations should not wait for 300
-    steps of 16 refinements). Two lengths, so two compiled programs at most per scene."""
-    return REFINE_STEPS if s.generations >= REFINE_STEPS else REFINE_SHORT_STEPS
+class Refinement(NamedTuple):
+    """What `refine_pool` runs (from Settings: `refinement_of`): `steps` Adam steps at `rate`
+    (rad), the candidates at most `violation` taken first."""
+
+    steps: int
+    rate: float
+    violation: float
 
 
-def pool_refine_config(config: GAConfig, steps: int = REFINE_STEPS):
+def refinement_of(s: Settings) -> Refinement:
+    """[ga] refine_pool_steps, or refine_pool_short_steps when the GA runs fewer generations
+    than that: a short search gets a short refinement (a quick look at 10 generations should
+    not wait for 300 steps of 16 refinements). Two lengths, so two compiled programs at most
+    per scene."""
+    long = s.generations >= s.refine_pool_steps
+    steps = s.refine_pool_steps if long else s.refine_pool_short_steps
+    return Refinement(int(steps), float(s.refine_pool_rate), float(s.refine_pool_violation))
+
+
+def pool_refine_config(config: GAConfig, how: Refinement):
     """The refinement `refine_pool` runs: the memetic one's (encoding, motion samples, price) with
-    `steps` Adam steps at REFINE_LEARNING_RATE."""
-    return memetic.refine_config(config)._replace(steps=steps, learning_rate=REFINE_LEARNING_RATE)
+    `how.steps` Adam steps at `how.rate`."""
+    return memetic.refine_config(config)._replace(steps=how.steps, learning_rate=how.rate)
 
 
-def refine_pool(
-    problem, config: GAConfig, pool: chrom_lib.Chromosome, k: int, steps: int = REFINE_STEPS
-):
+def refine_pool(problem, config: GAConfig, pool: chrom_lib.Chromosome, k: int, how: Refinement):
     """`pool` followed by k of its candidates refined by gradient for their tours
-    (gradient.refine: `steps` Adam steps on the smooth surrogate of the search energy,
+    (gradient.refine: `how.steps` Adam steps on the smooth surrogate of the search energy,
     tips kept on their points, the best iterate by the true search energy). The k are the
     fastest distinct ones (eq. 7 cycle time) among those the search finds collision-free
-    (violation <= REFINE_VIOLATION), then the fastest of the rest: the choice is by cycle time,
+    (violation <= how.violation), then the fastest of the rest: the choice is by cycle time,
     and E can rank a slower plan first (see `choose`). `choose` then checks the refined ones
     exactly like any other candidate, so a refined plan that collides is never returned.
     Refined REFINE_BATCH at a time, vmapped (one compiled program whatever k; fewer distinct
@@ -118,22 +122,22 @@ def refine_pool(
     ok = np.isfinite(energies) & np.isfinite(times)
     if not ok.any():
         return pool
-    order = np.lexsort((times, violations > REFINE_VIOLATION))
+    order = np.lexsort((times, violations > how.violation))
     order = order[ok[order]]
     order = order[distinct(jax.tree_util.tree_map(lambda x: np.asarray(x)[order], pool), order)]
     batches = -(-k // REFINE_BATCH)
     chosen = np.resize(order[:k], batches * REFINE_BATCH)
-    rconfig = pool_refine_config(config, steps)
+    rconfig = pool_refine_config(config, how)
     refined = [
         refine(problem, rows(pool, part), rconfig).chromosome for part in np.split(chosen, batches)
     ]
     return rows(joined(pool, *refined), slice(0, pool.tour.shape[0] + k))
 
 
-def refined_best(problem, config: GAConfig, top: chrom_lib.Chromosome, k: int, steps: int):
+def refined_best(problem, config: GAConfig, top: chrom_lib.Chromosome, k: int, how: Refinement):
     """(top and k refined candidates, the best of them in the search's order): a run's
     candidates refined before the cluster seed re-plans its best (`refine_pool`)."""
-    pool = refine_pool(problem, config, top, k, steps)
+    pool = refine_pool(problem, config, top, k, how)
     return pool, search_best(problem, config, pool)
 
 
@@ -182,7 +186,7 @@ def choose(scene: Scene, problem, config: GAConfig, pool: chrom_lib.Chromosome):
     during the search; once the exact check says which are feasible, the cycle time is what a
     user asked for, and E can rank a slower plan first (w2 Flat outweighs w1 tc by ~350x in
     the shipped weights, so a trace of surface height decides). The pool is small (each run's
-    best NUM_CANDIDATES); candidates are checked in order of cycle time
+    best [ga] candidates); candidates are checked in order of cycle time
     until the first feasible one, so no faster candidate is left unchecked.
     Returns (plan, Verification, index into pool)."""
     energies, violations, times = (np.asarray(x) for x in pool_terms(problem, pool, config))
@@ -214,143 +218,59 @@ def cluster_seeding(s: Settings, tour) -> bool:
     return bool(s.cluster_seed) and s.encoding == "keyed" and tour is None
 
 
-# How many of the cluster DP's cheapest cycles (each through a different candidate at tour
-# position 0, `cluster.seed_plans`) seed the next run, beside the run's best moved onto the tour
-# (at most population - 1). The DP costs its legs with sampled detours, so its cheapest cycle
-# is not always the basin that ends fastest once the GA and the refinement have worked on it: the
-# next run compares eight. Eight against one: Scene II seeds 0-9 median / worst
-# 4.325 / 4.763 -> 4.015 / 4.365 s.
-SEED_PLANS = 8
-
-
 def with_cluster_seed(key, problem, config: GAConfig, state, s: Settings, top: int = 1):
     """(seeds, tour) for the next run. The run's best tour and the other screened tours
     (cluster.screened_tours: every tour up to M = 7, else 2-opt and or-opt neighbours) are
-    costed (cluster.screen_tours); on each of the cluster.SCREEN_FINALISTS cheapest the best
-    individual is re-planned by the cluster DP (cluster.seed_plans, [ga] cluster_seed coherent
-    candidates per task plus its own, legs with detours and its own offsets), and the finalist
-    whose cheapest plan the DP costs least is the tour. Seeds: the DP's `top` cheapest cycles
-    there (each through another candidate at tour position 0: other basins for the next run to
-    compare, not only the one the DP's sampled legs cost least), the best individual itself
-    moved onto the tour and, with SEED_FOLD_PLANS, the refined fold plans (`fold_plans`: one
-    posture family each, for the run to finish what the refinement starts), as many as the
-    population has room for."""
+    costed (cluster.screen_tours); on the cheapest the best individual is re-planned by the
+    cluster DP (cluster.seed_plans, [ga] cluster_seed coherent candidates per task plus its
+    own, legs with detours and its own offsets). Seeds: the DP's `top` cheapest cycles there
+    (each through another candidate at tour position 0: other basins for the next run to
+    compare, not only the one the DP's sampled legs cost least) and the best individual itself
+    moved onto the tour."""
     key_screen, key_plan = jax.random.split(key)
-    tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best)
-    finalists = np.argsort(np.asarray(costs), kind="stable")[: cluster.SCREEN_FINALISTS]
-    plans = [
-        cluster.seed_plans_jit(
-            key_plan,
-            problem,
-            state.best._replace(tour=tours[i]),
-            s.cluster_seed,
-            cluster.SEED_MOTION_SAMPLES,
-            cluster.SCREEN_DETOURS,
-            top,
-        )
-        for i in finalists
-    ]
-    planned, _ = min(plans, key=lambda p: float(p[1][0]))  # the first of equals
+    tours, costs = cluster.screen_tours_jit(key_screen, problem, state.best, cluster.screen_of(s))
+    cheapest = int(np.argsort(np.asarray(costs), kind="stable")[0])  # the first of equals
+    planned, _ = cluster.seed_plans_jit(
+        key_plan,
+        problem,
+        state.best._replace(tour=tours[cheapest]),
+        s.cluster_seed,
+        cluster.legs_of(s),
+        top,
+    )
     tour = planned.tour[0]
-    moved = state.best._replace(tour=tour)
-    seeds = joined(planned, one_row(moved))
-    room = s.population - seeds.tour.shape[0]
-    if SEED_FOLD_PLANS and room > 0:
-        folds = fold_plans(jax.random.fold_in(key_plan, 99), problem, config, moved, s, room)
-        if folds is not None:
-            seeds = joined(seeds, folds[1])
-    return seeds, tour
-
-
-# Before the final refinement of a solve whose runs were cluster-seeded (runs >= 2, the tour not
-# fixed): rounds of the same DP on the best candidate's tour (`cluster.seed_plans`, [ga]
-# cluster_seed candidates per task; the seeds' compiled program), its FINAL_DP_PLANS cheapest
-# cycles each refined and joined to the candidates (0: none). Round i > 0 starts from the best
-# so far (the search's order) with new coherent candidates and detours, a basin hop that keeps
-# what it finds; up to FINAL_DP_ROUNDS rounds, stopping after FINAL_DP_PATIENCE in a row that
-# find nothing better (E lower by FINAL_DP_GAIN of itself, or feasible where the best was not).
-# Scene II seeds 0-9 in the solve: one round puts six
-# seeds in the 3.89 s basin, median / worst 4.015 / 4.365 s, walls 46-92 s; up to 6 rounds
-# (gain 0) seven, 3.891 / 4.355, 67-117 s; up to 4 (gain 5e-3) six, 3.891 / 4.364, 65-99 s.
-# Scene III seeds 0-2, 4 rounds: 0.1% faster, +57 s. The hops are too rare to pay for their
-# time (the DP's sampled detours price the other basin's legs far above what the GA makes of
-# them), so the default is one round.
-FINAL_DP_PLANS = 8
-FINAL_DP_ROUNDS = 1
-FINAL_DP_PATIENCE = 2
-FINAL_DP_GAIN = 5e-3
-# With the first round, the DP's cheapest cycle in every fold signature (`cluster.fold_plans`:
-# one posture family each, 2^(n - 1)), refined and joined: the other basins on the same tour,
-# which the DP's cheapest cycles overall never reach. In the solve, seeds 0-9:
-# Scene II median / worst 4.015 / 4.365 -> 3.897 / 4.362 s, Scene III
-# 5.568 / 6.125 -> 5.535 / 5.869 s, none of the 20 worse by more than 0.02%; +10-20 s a solve.
-FINAL_FOLD_PLANS = True
-# Fold plans from this many keys (other coherent candidates and detours each): what the refinement
-# makes of a family's plan depends on them. On Scene II's final pools, two keys
-# instead of one: worst seed 4.363 -> 4.144 s, median unchanged, +15-25 s a solve.
-FINAL_FOLD_KEYS = 1
-# The same fold plans, refined, seed every cluster-seeded run after the first too
-# (`with_cluster_seed`), so that the run's generations finish the posture families the refinement
-# starts, instead of only the final refinement.
-SEED_FOLD_PLANS = False
+    return joined(planned, one_row(state.best._replace(tour=tour))), tour
 
 
 def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s: Settings):
-    """`pool` followed by each round's 2 FINAL_DP_PLANS rows (the DP's plans, then the same
-    plans refined, `refine_pool`): basins that no run's population settled in, compared after the
-    same refinement as the GA's own. Round i re-plans the best candidate so far."""
+    """`pool` followed by [ga] final_dp_plans plans of the cluster DP for the best candidate
+    (the seeds' compiled program: its cheapest cycles through distinct starts), the same plans
+    refined (`refine_pool`), and the fold plans (`with_fold_plans`; [ga] fold_plans > 0):
+    basins that no run's population settled in, compared after the same refinement as the
+    GA's own."""
     best = search_best(problem, config, pool)
-    idle = 0
-    for i in range(FINAL_DP_ROUNDS):
-        plans, _ = cluster.seed_plans_jit(
-            key if i == 0 else jax.random.fold_in(key, i),  # round 0: the key the runs' DP used
-            problem,
-            best,
-            s.cluster_seed,
-            cluster.SEED_MOTION_SAMPLES,
-            cluster.SCREEN_DETOURS,
-            FINAL_DP_PLANS,
-        )
-        refined = refine_pool(problem, config, plans, FINAL_DP_PLANS, pool_refine_steps(s))
-        pool = joined(pool, refined)
-        if i == 0 and FINAL_FOLD_PLANS:
-            key_fold = jax.random.fold_in(key, 99)
-            for j in range(FINAL_FOLD_KEYS):  # j = 0: the first round's key
-                key_j = key_fold if j == 0 else jax.random.fold_in(key_fold, j)
-                pool = with_fold_plans(key_j, problem, config, pool, best, s)
-        if i + 1 == FINAL_DP_ROUNDS:
-            break  # no round after this one: nothing to compare for
-        stack = joined(one_row(best), refined)
-        energies, violations = (np.asarray(x) for x in pool_terms(problem, stack, config)[:2])
-        first = int(np.argmin(np.asarray(constraint.order_key(energies, violations, config))))
-        cleared = violations[first] <= constraint.FEASIBLE_VIOLATION < violations[0]
-        faster = energies[first] < energies[0] - FINAL_DP_GAIN * abs(energies[0])
-        idle = 0 if first != 0 and (cleared or faster) else idle + 1
-        best = rows(stack, first)
-        if idle >= FINAL_DP_PATIENCE:
-            break
+    plans, _ = cluster.seed_plans_jit(
+        key, problem, best, s.cluster_seed, cluster.legs_of(s), s.final_dp_plans
+    )  # the key the runs' DP used
+    pool = joined(pool, refine_pool(problem, config, plans, s.final_dp_plans, refinement_of(s)))
+    if s.fold_plans:
+        pool = with_fold_plans(jax.random.fold_in(key, 99), problem, config, pool, best, s)
     return pool
 
 
 def with_fold_plans(key, problem, config: GAConfig, pool, best, s: Settings):
-    """`pool` followed by `fold_plans`' plans for `best`'s tour, then the same plans
+    """`pool` followed by `fold_plans`' plans for `best`'s tour (the [ga] fold_plans cheapest
+    by the DP's cost: all 2^(n - 1) signatures up to n = 4 joints at 8), then the same plans
     refined."""
-    folds = fold_plans(key, problem, config, best, s, FOLD_PLANS_MAX)
+    folds = fold_plans(key, problem, config, best, s, s.fold_plans)
     return pool if folds is None else joined(pool, *folds)
-
-
-# At most this many fold plans (the DP's cheapest) are refined: all 2^(n - 1) signatures up
-# to n = 4 joints, the cheapest 8 for longer arms.
-FOLD_PLANS_MAX = 8
 
 
 def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
     """(plans, the same plans refined) or None: `cluster.fold_plans` for `best`'s tour, the
     cheapest cycle in each fold signature that has a candidate at every position, the `limit`
     cheapest of them (by the DP's cost)."""
-    plans, costs = cluster.fold_plans_jit(
-        key, problem, best, s.cluster_seed, cluster.SEED_MOTION_SAMPLES, cluster.SCREEN_DETOURS
-    )
+    plans, costs = cluster.fold_plans_jit(key, problem, best, s.cluster_seed, cluster.legs_of(s))
     costs = np.asarray(costs)
     found = np.flatnonzero(np.isfinite(costs))
     found = found[np.argsort(costs[found], kind="stable")][:limit]
@@ -358,7 +278,7 @@ def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
         return None
     plans = rows(plans, np.sort(found))  # signature order, as before
     k = int(found.size)
-    refined = refine_pool(problem, config, plans, k, pool_refine_steps(s))
+    refined = refine_pool(problem, config, plans, k, refinement_of(s))
     return plans, rows(refined, np.arange(k, 2 * k))
 
 

@@ -50,7 +50,7 @@ class Job(NamedTuple):
 
 
 class Runs(NamedTuple):
-    """What the runs leave: the key after them, every run's candidates (NUM_CANDIDATES each,
+    """What the runs leave: the key after them, every run's candidates ([ga] candidates each,
     refined ones with them), the history in parts, and the generations run."""
 
     key: jax.Array
@@ -154,14 +154,14 @@ def next_start(j: Job, candidates: list, run: int, key, state) -> Start:
     s, problem, config = j.settings, j.problem, j.config
     if cand.cluster_seeding(s, j.tour):
         key_seed = jax.random.fold_in(key, 1000 + run)  # the same after a resume
-        if s.refine_pool and cand.REFINE_BETWEEN_RUNS:
-            k = min(s.refine_pool, cand.REFINE_BETWEEN_RUNS_K)
+        if s.refine_pool and s.refine_between_runs:
+            k = min(s.refine_pool, s.refine_between_runs)
             candidates[-1], best = cand.refined_best(
-                problem, config, candidates[-1], k, cand.pool_refine_steps(s)
+                problem, config, candidates[-1], k, cand.refinement_of(s)
             )
             state = state._replace(best=best)
         seeds, seed_tour = cand.with_cluster_seed(
-            key_seed, problem, config, state, s, min(cand.SEED_PLANS, s.population - 1)
+            key_seed, problem, config, state, s, min(s.cluster_seed_plans, s.population - 1)
         )
         return Start(seeds, seed_tour, fixed_tour_params(j.params))
     return Start(best_seeds(cand.top_individuals_jit, state, s), j.tour, first_params(j))
@@ -231,7 +231,7 @@ def run_all(
             start_tour=j.starts[min(run, 1)] if begin.tour is None else begin.tour,
         )
         total += int(state.generation)
-        candidates.append(cand.top_individuals_jit(state, cand.NUM_CANDIDATES))
+        candidates.append(cand.top_individuals_jit(state, s.candidates))
         return state
 
     key, _ = successive(

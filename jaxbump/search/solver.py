@@ -33,17 +33,6 @@ from jaxbump.search.result import Result
 from jaxbump.world.problem import Plan, make_problem
 from jaxbump.world.scene import Scene
 
-# When the chosen plan collides (exact check), one more run with this many times the motion
-# samples (at least 8 before, at most MAX_MOTION_SAMPLES after), seeded from the best candidates
-# (0: no retry). Its generations count in the result's `generations`.
-RETRY_MOTION_FACTOR = 2
-
-MAX_MOTION_SAMPLES = 64
-
-# Steps of the final refinement of the ga+refine variant (its [ga] refine_steps is the memetic
-# per-call budget; the final refinement of one chromosome can afford many more).
-FINAL_REFINE_STEPS = 300
-
 
 class Solution(NamedTuple):
     """result: what result.json holds. ga_result: for the ga+refine variant, the Result of the
@@ -97,7 +86,7 @@ def solve(
     pool = _final_pool(runs, j)
     plan, check, index = choose(scene, j.problem, config, pool)
     generations, runs_done = runs.generations, s.runs
-    if not check.collision_free and RETRY_MOTION_FACTOR and s.preset != "paper":
+    if not check.collision_free and s.retry_motion_factor and s.preset != "paper":
         plan, check, index, pool, more = _retry(runs.key, j, pool)
         generations, runs_done = generations + more, runs_done + 1
     check_objective(scene, j.problem, plan, config, "for the plan found")
@@ -136,10 +125,10 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
     roadmap or the descent a solve's pool holds every candidate it holds without."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
-    if s.refine_pool and cand.FINAL_DP_PLANS and cand.cluster_seeding(s, j.tour) and s.runs > 1:
+    if s.refine_pool and s.final_dp_plans and cand.cluster_seeding(s, j.tour) and s.runs > 1:
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
     if s.refine_pool:
-        pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.pool_refine_steps(s))
+        pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.refinement_of(s))
     if s.roadmap and j.tour is None:
         pool = cand.joined(pool, _roadmap_plans(jax.random.fold_in(runs.key, 3000), j))
     if s.descent and s.descent_rounds:
@@ -153,7 +142,7 @@ def _descent_plans(key, j: runs_lib.Job, pool):
     solve's encoding (only those that found a certified cycle)."""
     s, problem, config = j.settings, j.problem, j.config
     _, violations, times = (np.asarray(x) for x in cand.pool_terms(problem, pool, config))
-    order = np.lexsort((times, violations > cand.REFINE_VIOLATION))
+    order = np.lexsort((times, violations > s.refine_pool_violation))
     order = order[np.isfinite(times[order])]
     tours = np.asarray(pool.tour)[order]
     picks = order[discrete.distinct_tours(tours, times[order], s.descent)]
@@ -194,20 +183,20 @@ def _roadmap_plans(key, j: runs_lib.Job):
     found = discrete.discrete_plans(key, j.scene, problem, discrete.settings_of(s))
     plans = discrete.in_encoding(problem, found.plans, config.encoding)
     if s.refine_pool and found.times.size:
-        plans = cand.refine_pool(
-            problem, config, plans, found.times.size, cand.pool_refine_steps(s)
-        )
+        plans = cand.refine_pool(problem, config, plans, found.times.size, cand.refinement_of(s))
     return plans
 
 
 def _retry(key, j: runs_lib.Job, pool):
-    """Before giving up: one more run, as long as one of the others, that samples every move
-    RETRY_MOTION_FACTOR times as densely, seeded from the best candidates. Returns (plan,
-    check, index, the pool with its candidates, its generations)."""
+    """Before giving up ([ga] retry_motion_factor > 0, not the paper's preset): one more run, as
+    long as one of the others, that samples every move retry_motion_factor times as densely (at
+    least 8 before, at most retry_motion_samples after), seeded from the best candidates. Its
+    generations count in the result's `generations`. Returns (plan, check, index, the pool with
+    its candidates, its generations)."""
     s, problem, config = j.settings, j.problem, j.config
     key, key_retry = jax.random.split(key)
-    denser = RETRY_MOTION_FACTOR * max(config.motion_samples, 8)
-    retry = config._replace(motion_samples=min(MAX_MOTION_SAMPLES, denser))
+    denser = s.retry_motion_factor * max(config.motion_samples, 8)
+    retry = config._replace(motion_samples=min(s.retry_motion_samples, denser))
     energies, violations, _ = cand.pool_terms(problem, pool, config)
     best_first = jnp.argsort(constraint.order_key(energies, violations, config))
     num_seeds = int(s.seeding_fraction * s.population)
@@ -223,7 +212,7 @@ def _retry(key, j: runs_lib.Job, pool):
         seeds=cand.rows(pool, best_first[:k]),
         start_tour=j.tour,
     )
-    pool = cand.joined(pool, cand.top_individuals_jit(state, cand.NUM_CANDIDATES))
+    pool = cand.joined(pool, cand.top_individuals_jit(state, s.candidates))
     plan, check, index = choose(j.scene, problem, retry, pool)
     return plan, check, index, pool, int(state.generation)
 
@@ -280,7 +269,7 @@ def _final_refine(scene, problem, config, s: Settings, chrom, plan, check):
     from jaxbump.evolution.gradient import refine
 
     rconfig = memetic.refine_config(config)._replace(
-        steps=FINAL_REFINE_STEPS, optimizer=s.refine_optimizer
+        steps=s.final_refine_steps, optimizer=s.refine_optimizer
     )
     out = refine(problem, chrom_lib.as_rows(chrom), rconfig)
     new_plan = chrom_lib.decode(problem, chrom_lib.take(out.chromosome, 0), config.encoding)

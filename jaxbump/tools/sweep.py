@@ -38,7 +38,7 @@ import numpy as np
 from jaxbump.evolution import ga, memory
 from jaxbump.evolution import settings as settings_lib
 from jaxbump.search.guard import check_objective
-from jaxbump.search.pool import NUM_CANDIDATES, choose, top_individuals
+from jaxbump.search.pool import choose, top_individuals
 from jaxbump.search.result import write_atomic
 from jaxbump.search.runs import Start, best_seeds, start_tours, successive
 from jaxbump.search.solver import make_result, memetic_info
@@ -207,11 +207,13 @@ def _shape_key(problem) -> tuple:
 
 def batches(spec: SweepSpec) -> list[list[RunSpec]]:
     """Runs grouped into batches that share one compiled program: the same Problem shapes and
-    the same static settings (GAConfig, runs, seeding), at most spec.batch runs each."""
+    the same static settings (GAConfig, runs, seeding, candidates), at most spec.batch runs
+    each."""
     groups: dict = {}
     for run in runs_of(spec):
         s, config, _ = _resolved(run, spec)
         key = (_shape_key(make_problem(run.scene)), config, s.runs, s.seeding_fraction)
+        key += (s.candidates,)
         groups.setdefault(key, []).append(run)
     out = []
     for runs in groups.values():
@@ -324,7 +326,7 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
 
     first = Start(None, _starts(runs, sets, 0), params)
     _, states = successive(keys, s0.runs, first, one_run, after_run, split=_next_keys)
-    candidates.append(_top_batch(states, NUM_CANDIDATES))
+    candidates.append(_top_batch(states, s0.candidates))
     pools = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=1), *candidates)
     results = []
     for b, (r, s) in enumerate(zip(runs, sets, strict=True)):

@@ -226,6 +226,28 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "euclidean_start": (boolean, None),
         "cluster_seed": (integer(0, 4096), None),
         "refine_pool": (integer(0, 4096), None),
+        # The candidates and their refinement (jaxbump.search.pool).
+        "candidates": (integer(1, 4096), 32),
+        "refine_pool_steps": (integer(1, 100_000), 300),
+        "refine_pool_short_steps": (integer(1, 100_000), 20),
+        "refine_pool_rate": (number(0.0, 10.0, lo_open=True), 0.03),
+        "refine_pool_violation": (number(0.0, 1e9), 1e-3),
+        "refine_between_runs": (integer(0, 4096), 4),
+        # The cluster DP (jaxbump.search.cluster): the seeds between runs, the final DP plans
+        # and the fold plans.
+        "cluster_seed_plans": (integer(1, 4096), 8),
+        "final_dp_plans": (integer(0, 4096), 8),
+        "fold_plans": (integer(0, 4096), 8),
+        "dp_motion_samples": (integer(1, 1024), 8),
+        "dp_detours": (integer(1, 4096), 16),
+        "dp_detour_sigma": (number(0.0, 10.0), 0.15),
+        "dp_detour_prune": (integer(1, 4096), 8),
+        "screen_candidates": (integer(2, 4096), 64),
+        "screen_motion_samples": (integer(1, 1024), 4),
+        "screen_all_tours": (integer(1, 10_000_000), 720),
+        # When the chosen plan collides: one more run with denser motion samples.
+        "retry_motion_factor": (integer(0, 64), 2),
+        "retry_motion_samples": (integer(1, 1024), 64),
         # The configuration roadmap (jaxbump.search.discrete): its plans join the candidates.
         "roadmap": (integer(0, 1024), 0),
         "roadmap_vias": (integer(0, 100_000), 800),
@@ -251,6 +273,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "refine_top": (integer(1, 10_000), 4),
         "refine_steps": (integer(1, 100_000), 20),
         "refine_optimizer": (choice("adam", "lbfgs"), "adam"),
+        "final_refine_steps": (integer(1, 100_000), 300),
     },
 }
 _ARRAY_TABLES = ("obstacle", "task")
