@@ -1,9 +1,11 @@
+import csv
 import json
 import subprocess
 import sys
 
+import numpy as np
 from collision_oracle import collides
-from conftest import small_scene
+from conftest import SMALL, small_scene
 
 from jaxbump import load_scene
 from jaxbump.tools.cli import main
@@ -34,12 +36,54 @@ def test_solve_verify_and_errors(configs, tmp_path, capsys):
     ]
     assert (out / "convergence.png").stat().st_size > 1000
     assert (out / "tour.png").stat().st_size > 1000
+    assert (out / "anytime.png").stat().st_size > 1000
+    _check_anytime_rows(load_scene(scene), doc, out / "history.csv")
     capsys.readouterr()
     code = main(["verify", str(configs / "scene1.toml"), str(out / "result.json"), "--json"])
     check = json.loads(capsys.readouterr().out)
     # the pinned test's solve of scene 1 is collision-free, and shapely agrees
     assert doc["collision_free"] is True and check["status"] == "free" and code == 0
     assert not collides(load_scene(scene), doc, max_step=1e-3)
+
+
+def _eq7(scene, doc) -> float:
+    """The cycle time of a result document by plain NumPy: eq. 6 summed over every move of
+    the closed path through each task configuration and its leg's intermediates."""
+    seq = []
+    for q, inter in zip(doc["task_configs"], doc["intermediate_configs"], strict=True):
+        seq += [q, *inter]
+    seq = np.asarray(seq, float)
+    delta = np.roll(seq, -1, axis=0) - seq
+    if scene.continuous:
+        delta = (delta + np.pi) % (2 * np.pi) - np.pi
+    return float(np.sum(np.max(np.abs(delta) / scene.joint_velocity, axis=1)))
+
+
+def _check_anytime_rows(scene, doc, path):
+    """history.csv at SMALL: one "ga" row a generation, numbered 1..G, with the evaluations a
+    population of 16 makes (its start in each of the 3 runs, then one a generation); then the
+    stages of the default solve in order, wall times never falling, and last the returned plan
+    at its eq. 7 cycle time."""
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    ga = [r for r in rows if r["stage"] == "ga"]
+    after = rows[len(ga) :]
+    assert rows[: len(ga)] == ga and [int(r["generation"]) for r in ga] == list(
+        range(1, len(ga) + 1)
+    )
+    pop, runs = SMALL["population"], 3
+    evals = [int(r["evaluations"]) for r in ga]
+    started = [int(r["run"]) + 1 for r in ga]
+    assert evals == [pop * (g + k) for g, k in zip(range(1, len(ga) + 1), started, strict=True)]
+    assert [r["stage"] for r in after] == ["runs", "final_dp", "refine_pool", "choice"]
+    assert all(int(r["evaluations"]) == pop * (len(ga) + runs) for r in after)
+    walls = [float(r["wall_s"]) for r in rows]
+    assert all(b >= a for a, b in zip(walls, walls[1:], strict=False))
+    assert abs(float(after[-1]["cycle_time"]) - _eq7(scene, doc)) <= 1e-5 * _eq7(scene, doc)
+    # the pool only grows: its fastest clear candidate never gets slower from stage to stage
+    fastest = [float(r["cycle_time"]) for r in after[:-1]]
+    fastest = [t for t in fastest if np.isfinite(t)]
+    assert fastest and all(b <= a for a, b in zip(fastest, fastest[1:], strict=False))
 
 
 def test_scene_error_exits_2_without_traceback(tmp_path):
@@ -147,6 +191,7 @@ def test_plot_writes_every_picture(configs, tmp_path, capsys):
         "intermediates.png",
         "tour.png",
         "convergence.png",
+        "anytime.png",
         "motion.gif",
     ):
         assert (pics / name).stat().st_size > 5_000, name

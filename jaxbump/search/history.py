@@ -1,8 +1,13 @@
-"""History: the per-generation figures of a solve over all its runs, and history.csv.
+"""History: the per-generation figures of a solve over all its runs, the stages after them,
+and history.csv.
 
 The one field list (`History._fields`) serves the solve (one part per compiled chunk, joined at
 the end), the checkpoints (history.<field> arrays) and the CSV that `jaxbump solve` writes and
-`jaxbump plot` reads back for convergence.png.
+`jaxbump plot` reads back for convergence.png and anytime.png.
+
+history.csv holds one row per GA generation (stage "ga"), then one row per stage after the
+runs (`Stage`): the anytime view of a solve, the best cycle time against wall time and
+evaluations. Its last row ("choice") is the returned plan, with result.json's cycle time.
 """
 
 from __future__ import annotations
@@ -23,20 +28,56 @@ class History(NamedTuple):
     best_energy: np.ndarray  # E of the best individual so far (the run's), surface's view
     mean_energy: np.ndarray  # the population's mean E
     cycle_time: np.ndarray  # the best individual's eq. 7 cycle time, s
+    evaluations: np.ndarray  # objective evaluations of the GA so far (each run's start included)
+
+
+class Stage(NamedTuple):
+    """One stage of a solve after the GA runs, as the anytime view shows it.
+
+    name:        "runs" (the runs' candidates), "final_dp", "refine_pool", "roadmap",
+                 "descent", "retry" or "choice" (the returned plan);
+    wall_s:      seconds since the solve started, at the stage's end;
+    generations: GA generations done by then (the retry's included);
+    evaluations: the GA's objective evaluations by then, as result.json counts them;
+    cycle_time:  s: the pool's fastest candidate that the search finds clear (violation at
+                 most [ga] refine_pool_violation; NaN if none), and for "choice" the returned
+                 plan's eq. 7 cycle time (result.json's).
+    """
+
+    name: str
+    wall_s: float
+    generations: int
+    evaluations: int
+    cycle_time: float
 
 
 FIELDS = History._fields
-# history.csv: a 1-based generation counter over all runs, then the fields
-COLUMNS = ("generation", "run", "wall_s", "best_energy", "mean_energy", "cycle_time")
+# history.csv: a generation counter over all runs (GA generations done, for a stage row), the
+# fields, and the stage ("ga" for a generation)
+COLUMNS = (
+    "generation",
+    "run",
+    "wall_s",
+    "best_energy",
+    "mean_energy",
+    "cycle_time",
+    "evaluations",
+    "stage",
+)
+# the columns of files written before the evaluations and stages (read back the same)
+_OLD_COLUMNS = COLUMNS[:6]
 
 
 class HistoryError(ValueError):
     """A history.csv that cannot be read."""
 
 
-def of_chunk(run: int, metrics, wall_from: float, wall_to: float) -> History:
+def of_chunk(
+    run: int, metrics, wall_from: float, wall_to: float, evaluated: int = 0, population: int = 0
+) -> History:
     """The generations a chunk did (ga.Metrics, its `active` ones), their wall times spread
-    evenly over (wall_from, wall_to]."""
+    evenly over (wall_from, wall_to]; `evaluated` objective evaluations before the chunk,
+    `population` more with each generation."""
     active = np.asarray(metrics.active)
     done = int(active.sum())
     return History(
@@ -45,6 +86,7 @@ def of_chunk(run: int, metrics, wall_from: float, wall_to: float) -> History:
         best_energy=np.asarray(metrics.best_energy)[active],
         mean_energy=np.asarray(metrics.mean_energy)[active],
         cycle_time=np.asarray(metrics.cycle_time)[active],
+        evaluations=evaluated + population * np.arange(1, done + 1, dtype=np.int64),
     )
 
 
@@ -60,28 +102,52 @@ def joined(parts) -> History:
 FORMATS = {"wall_s": ".4f", "best_energy": ".9g", "mean_energy": ".9g", "cycle_time": ".9g"}
 
 
-def to_csv(history: History) -> str:
-    rows = zip(
+def to_csv(history: History, stages=()) -> str:
+    """The generations, then the stages (`Stage` rows; their energies empty)."""
+    gens = zip(
         range(1, len(history.best_energy) + 1),
         (int(r) for r in history.run),
         history.wall_s,
         history.best_energy,
         history.mean_energy,
         history.cycle_time,
+        (int(e) for e in history.evaluations),
+        ("ga" for _ in history.run),
         strict=True,
     )
-    return tabular.to_csv(COLUMNS, rows, formats=FORMATS)
+    last_run = int(history.run[-1]) if len(history.run) else 0
+    after = (
+        (s.generations, last_run, s.wall_s, None, None, s.cycle_time, s.evaluations, s.name)
+        for s in stages
+    )
+    return tabular.to_csv(COLUMNS, [*gens, *after], formats=FORMATS)
+
+
+def _table(path):
+    """(header, rows of cells) of a history.csv; HistoryError on a malformed file."""
+    try:
+        lines = Path(path).read_text().strip().splitlines()
+        header = tuple(lines[0].split(","))
+        if header not in (COLUMNS, _OLD_COLUMNS):
+            raise ValueError("unexpected header")
+        rows = [line.split(",") for line in lines[1:]]
+        if any(len(r) != len(header) for r in rows):
+            raise ValueError("a row of another length than the header")
+    except (OSError, ValueError, IndexError) as err:
+        raise HistoryError(f"{path}: not a jaxbump history.csv: {err}") from None
+    return header, rows
 
 
 def read_csv(path) -> History:
-    """history.csv back into a History; HistoryError on a malformed file."""
+    """history.csv's generations back into a History (a file without evaluations: NaN
+    there); HistoryError on a malformed file."""
+    header, rows = _table(path)
+    if header == COLUMNS:
+        rows = [r for r in rows if r[7] == "ga"]
     try:
-        rows = Path(path).read_text().strip().splitlines()
-        if rows[0].split(",") != list(COLUMNS):
-            raise ValueError("unexpected header")
-        data = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
-        data = data.reshape(-1, len(COLUMNS))
-    except (OSError, ValueError, IndexError) as err:
+        data = np.array([[float(x) for x in r[:6]] for r in rows]).reshape(-1, 6)
+        evals = np.array([float(r[6]) for r in rows]) if header == COLUMNS else None
+    except ValueError as err:
         raise HistoryError(f"{path}: not a jaxbump history.csv: {err}") from None
     return History(
         wall_s=data[:, 2],
@@ -89,4 +155,20 @@ def read_csv(path) -> History:
         best_energy=data[:, 3],
         mean_energy=data[:, 4],
         cycle_time=data[:, 5],
+        evaluations=np.full(len(data), np.nan) if evals is None else evals,
     )
+
+
+def read_stages(path) -> list[Stage]:
+    """history.csv's stage rows (none in a file written before them)."""
+    header, rows = _table(path)
+    if header != COLUMNS:
+        return []
+    try:
+        return [
+            Stage(r[7], float(r[2]), int(r[0]), int(r[6]), float(r[5]))
+            for r in rows
+            if r[7] != "ga"
+        ]
+    except ValueError as err:
+        raise HistoryError(f"{path}: not a jaxbump history.csv: {err}") from None

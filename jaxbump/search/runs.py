@@ -197,7 +197,9 @@ def run_all(
 
         def on_chunk(state, metrics):
             now = time.perf_counter() - start
-            parts.append(history_lib.of_chunk(run, metrics, mark[1], now))
+            # evaluations before the chunk: every generation so far and each run's start
+            evaluated = s.population * (total + mark[0] + run + 1)
+            parts.append(history_lib.of_chunk(run, metrics, mark[1], now, evaluated, s.population))
             mark[:] = [int(state.generation), now, mark[2] + 1]
             if not np.isfinite(float(state.best_energy)):
                 plan = chrom_lib.decode(problem, state.best, config.encoding)

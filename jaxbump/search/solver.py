@@ -27,7 +27,7 @@ from jaxbump.search import pool as cand
 from jaxbump.search import roadmap as roadmap_lib
 from jaxbump.search import runs as runs_lib
 from jaxbump.search.guard import check_objective
-from jaxbump.search.history import History
+from jaxbump.search.history import History, Stage
 from jaxbump.search.pool import choose
 from jaxbump.search.result import Result
 from jaxbump.world.problem import Plan, make_problem
@@ -35,8 +35,10 @@ from jaxbump.world.scene import Scene
 
 
 class Solution(NamedTuple):
-    """result: what result.json holds. ga_result: for the ga+refine variant, the Result of the
-    same GA run before refinement (its wall time stops there), else None."""
+    """result: what result.json holds. history: the GA's generations; stages: what each
+    stage after the runs left (the anytime view; history.csv holds both). ga_result: for the
+    ga+refine variant, the Result of the same GA run before refinement (its wall time stops
+    there), else None."""
 
     result: Result
     plan: Plan
@@ -44,6 +46,7 @@ class Solution(NamedTuple):
     history: History
     settings: Settings
     ga_result: Result | None = None
+    stages: tuple[Stage, ...] = ()
 
 
 def solve(
@@ -83,19 +86,23 @@ def solve(
     runs = runs_lib.run_all(
         j, ck, progress=progress, checkpoint=checkpoint, checkpoint_every=checkpoint_every
     )
-    pool = _final_pool(runs, j)
+    pool, stages = _final_pool(runs, j)
     plan, check, index = choose(scene, j.problem, config, pool)
     generations, runs_done = runs.generations, s.runs
     if not check.collision_free and s.retry_motion_factor and s.preset != "paper":
         plan, check, index, pool, more = _retry(runs.key, j, pool)
         generations, runs_done = generations + more, runs_done + 1
+        stages.append(_stage("retry", j, runs, pool, generations, runs_done))
     check_objective(scene, j.problem, plan, config, "for the plan found")
     counts = dict(
         generations=generations,
         evaluations=s.population * (generations + runs_done),
         seed=s.seed,
     )
-    return _solution(j, runs, plan, check, cand.rows(pool, int(index)), counts)
+    sol = _solution(j, runs, plan, check, cand.rows(pool, int(index)), counts)
+    r = sol.result
+    choice = Stage("choice", r.wall_time_s, generations, r.evaluations, r.cycle_time)
+    return sol._replace(stages=(*stages, choice))
 
 
 def _settings(scene: Scene, resume, devices: int, given: dict):
@@ -118,22 +125,42 @@ def _tour_ids(scene: Scene, tour):
 
 
 def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
-    """Every run's candidates, the DP's and fold plans for the best (cluster-seeded runs), the
-    fastest refined; then the roadmap's plans, refined apart ([ga] roadmap > 0, the tour not
-    fixed), and the layered descent's plans of the pool's fastest tours ([ga] descent > 0).
-    They join last, so they take no place among the candidates refined before them: with the
-    roadmap or the descent a solve's pool holds every candidate it holds without."""
+    """(pool, stages): every run's candidates, the DP's and fold plans for the best
+    (cluster-seeded runs), the fastest refined; then the roadmap's plans, refined apart ([ga]
+    roadmap > 0, the tour not fixed), and the layered descent's plans of the pool's fastest
+    tours ([ga] descent > 0). They join last, so they take no place among the candidates
+    refined before them: with the roadmap or the descent a solve's pool holds every candidate
+    it holds without. `stages`: a `Stage` after the runs and after each stage that ran."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
+    stages = [_stage("runs", j, runs, pool)]
     if s.refine_pool and s.final_dp_plans and cand.cluster_seeding(s, j.tour) and s.runs > 1:
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
+        stages.append(_stage("final_dp", j, runs, pool))
     if s.refine_pool:
         pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.refinement_of(s))
+        stages.append(_stage("refine_pool", j, runs, pool))
     if s.roadmap and j.tour is None:
         pool = cand.joined(pool, _roadmap_plans(jax.random.fold_in(runs.key, 3000), j))
+        stages.append(_stage("roadmap", j, runs, pool))
     if s.descent and s.descent_rounds:
         pool = cand.joined(pool, _descent_plans(jax.random.fold_in(runs.key, 4000), j, pool))
-    return pool
+        stages.append(_stage("descent", j, runs, pool))
+    return pool, stages
+
+
+def _stage(name: str, j: runs_lib.Job, runs: runs_lib.Runs, pool, generations=None, done=None):
+    """The `Stage` a pool shows now: its fastest candidate of search violation at most [ga]
+    refine_pool_violation (NaN if none), the wall time since the solve started, and the GA's
+    generations and evaluations (the runs', unless given)."""
+    s = j.settings
+    _, violations, times = (np.asarray(x) for x in cand.pool_terms(j.problem, pool, j.config))
+    clear = (violations <= s.refine_pool_violation) & np.isfinite(times)
+    fastest = float(times[clear].min()) if clear.any() else float("nan")
+    generations = runs.generations if generations is None else generations
+    evaluations = s.population * (generations + (s.runs if done is None else done))
+    wall = time.perf_counter() - runs.start
+    return Stage(name, wall, generations, evaluations, fastest)
 
 
 def _descent_plans(key, j: runs_lib.Job, pool):

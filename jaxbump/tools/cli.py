@@ -27,6 +27,8 @@ from jaxbump.world.scene import SceneError, load_scene
 # trajectory.csv).
 EXIT_COLLIDES = 3
 EXIT_MISSES = 4
+# what `jaxbump solve` writes beside trajectory.csv
+SOLVE_FILES = "result.json, history.csv, convergence.png, anytime.png, tour.png"
 
 
 class CollidingPlan(RuntimeError):
@@ -80,11 +82,12 @@ def _solve(args) -> int:
         write_atomic(trajectory, export.to_csv(export.trajectory(scene, sol.result)))
     elif trajectory.exists():
         trajectory.unlink()  # an earlier run's trajectory must not pass for this result's
-    write_atomic(out / "history.csv", history_lib.to_csv(sol.history))
+    write_atomic(out / "history.csv", history_lib.to_csv(sol.history, sol.stages))
     import matplotlib.pyplot as plt
 
     for name, fig in (
         ("convergence.png", plot.convergence(sol.history)),
+        ("anytime.png", plot.anytime(sol.history, sol.stages)),
         ("tour.png", plot.tour(scene, sol.result)),
     ):
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
@@ -92,7 +95,7 @@ def _solve(args) -> int:
     r = sol.result
     _print_summary(r)
     if not r.collision_free:
-        print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
+        print(f"  wrote {SOLVE_FILES} in {out}")
         from jaxbump.model.checker import verdict
         from jaxbump.tools.reachability import blocked_summary
 
@@ -106,7 +109,7 @@ def _solve(args) -> int:
     if missed:
         from jaxbump.tools.reachability import probe
 
-        print(f"  wrote result.json, history.csv, convergence.png, tour.png in {out}")
+        print(f"  wrote {SOLVE_FILES} in {out}")
         reach = {t.task: t for t in probe(scene)}
         what = ", ".join(
             f"{reach[k].where} by {e:.3g}"
@@ -120,7 +123,7 @@ def _solve(args) -> int:
             file=sys.stderr,
         )
         return EXIT_MISSES
-    print(f"  wrote result.json, history.csv, convergence.png, tour.png, trajectory.csv in {out}")
+    print(f"  wrote {SOLVE_FILES}, trajectory.csv in {out}")
     return 0
 
 
@@ -150,12 +153,15 @@ def _plot(args) -> int:
     ]
     if history_path.is_file():
         history = history_lib.read_csv(history_path)
+        stages = history_lib.read_stages(history_path)
         figures.append(("convergence.png", lambda: plot.convergence(history)))
+        figures.append(("anytime.png", lambda: plot.anytime(history, stages)))
     elif args.history:
         raise OptionError(f"--history: {history_path}: no such file")
     else:
         print(
-            f"jaxbump: no {history_path} (written by solve): convergence.png skipped",
+            f"jaxbump: no {history_path} (written by solve): convergence.png and anytime.png "
+            "skipped",
             file=sys.stderr,
         )
     if not 1 <= args.leg <= len(result.tour):

@@ -88,6 +88,76 @@ def convergence(history, ax=None):
     return fig
 
 
+def anytime(history, stages=()):
+    """The anytime view: cycle time against wall time (left) and the GA's objective
+    evaluations (right). The line is each generation's best individual (by E, so it may
+    collide), runs one after the other; the points are the stages after the runs (the pool's
+    fastest candidate the search finds clear), the star the returned plan. When more time
+    stops paying, the curve is flat."""
+    fig, (ax_w, ax_e) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    stages = list(stages)
+    for ax, x, label in (
+        (ax_w, "wall_s", "wall time since the start (s, compilation included)"),
+        (ax_e, "evaluations", "GA objective evaluations"),
+    ):
+        xs = np.asarray(getattr(history, x), float)
+        ax.plot(
+            xs,
+            history.cycle_time,
+            color="tab:blue",
+            lw=1.2,
+            drawstyle="steps-post",  # a value holds until the next generation's
+            label="GA: best individual",
+        )
+        for b in np.flatnonzero(np.diff(history.run)) + 1:
+            ax.axvline(xs[b], color="0.75", ls="--", lw=1)
+        after = [s for s in stages if s.name != "choice" and np.isfinite(s.cycle_time)]
+        if after:
+            ax.plot(
+                [getattr(s, x) for s in after],
+                [s.cycle_time for s in after],
+                "o",
+                drawstyle="steps-post",
+                ls="-",
+                color="tab:orange",
+                ms=5,
+                label="stages: fastest clear candidate",
+            )
+            if ax is ax_w:
+                for k, s in enumerate(after):  # staggered: stages can end close together
+                    ax.annotate(
+                        s.name,
+                        (s.wall_s, s.cycle_time),
+                        fontsize=7,
+                        rotation=30,
+                        xytext=(3, 4 + 9 * (k % 2)),
+                        textcoords="offset points",
+                    )
+        for s in stages:
+            if s.name == "choice":
+                ax.plot(
+                    getattr(s, x),
+                    s.cycle_time,
+                    "*",
+                    color="tab:green",
+                    ms=13,
+                    label=f"returned: {s.cycle_time:.4f} s",
+                )
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+    finite = np.asarray(history.cycle_time, float)
+    finite = np.concatenate([finite[np.isfinite(finite)], [s.cycle_time for s in stages]])
+    finite = finite[np.isfinite(finite)]
+    if finite.size:  # early generations can be far slower: keep the end in view
+        lo, hi = float(finite.min()), float(np.percentile(finite, 90))
+        ax_w.set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.05 * (hi - lo + 1e-9))
+    ax_w.set_ylabel("cycle time (s)")
+    ax_w.set_title("anytime: cycle time against wall time")
+    ax_e.set_title("against evaluations")
+    ax_e.legend(fontsize=8)
+    return fig
+
+
 def joints(scene, result, *, dwell: float = 0.0):
     """Joint angles and velocities against time over one cycle, task points marked."""
     from jaxbump.tools.export import trajectory
