@@ -141,21 +141,36 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
         pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.refinement_of(s))
         stages.append(_stage("refine_pool", j, runs, pool))
     if s.roadmap and j.tour is None:
-        pool = cand.joined(pool, _roadmap_plans(jax.random.fold_in(runs.key, 3000), j))
-        stages.append(_stage("roadmap", j, runs, pool))
+        plans, certified = _roadmap_plans(jax.random.fold_in(runs.key, 3000), j)
+        start = pool.tour.shape[0]
+        pool = cand.joined(pool, plans)
+        stages.append(_stage("roadmap", j, runs, pool, certified=slice(start, start + certified)))
     if s.descent and s.descent_rounds:
+        start = pool.tour.shape[0]
         pool = cand.joined(pool, _descent_plans(jax.random.fold_in(runs.key, 4000), j, pool))
-        stages.append(_stage("descent", j, runs, pool))
+        stages.append(_stage("descent", j, runs, pool, certified=slice(start, None)))
     return pool, stages
 
 
-def _stage(name: str, j: runs_lib.Job, runs: runs_lib.Runs, pool, generations=None, done=None):
+def _stage(
+    name: str,
+    j: runs_lib.Job,
+    runs: runs_lib.Runs,
+    pool,
+    generations=None,
+    done=None,
+    certified=None,
+):
     """The `Stage` a pool shows now: its fastest candidate of search violation at most [ga]
-    refine_pool_violation (NaN if none), the wall time since the solve started, and the GA's
-    generations and evaluations (the runs', unless given)."""
+    refine_pool_violation or among the rows `certified` (a slice: plans the stage certified
+    free, which a bump's fringe can show a violation on; NaN if none), the wall time since the
+    solve started, and the GA's generations and evaluations (the runs', unless given)."""
     s = j.settings
     _, violations, times = (np.asarray(x) for x in cand.pool_terms(j.problem, pool, j.config))
-    clear = (violations <= s.refine_pool_violation) & np.isfinite(times)
+    clear = violations <= s.refine_pool_violation
+    if certified is not None:
+        clear[certified] = True
+    clear &= np.isfinite(times)
     fastest = float(times[clear].min()) if clear.any() else float("nan")
     generations = runs.generations if generations is None else generations
     evaluations = s.population * (generations + (s.runs if done is None else done))
@@ -202,16 +217,17 @@ def _descent_plans(key, j: runs_lib.Job, pool):
 
 
 def _roadmap_plans(key, j: runs_lib.Job):
-    """The roadmap's plans (jaxbump.search.discrete) in the solve's encoding, each followed by
-    its gradient refinement when the solve refines (refine_pool > 0): refined apart, since the
-    pool's refinement ranks by the surface's violation, which a certified plan close to an
-    obstacle's bump can still show. An empty stack when the roadmap holds no cycle."""
+    """(plans, k): the roadmap's k certified plans (jaxbump.search.discrete) in the solve's
+    encoding, then their gradient refinements when the solve refines (refine_pool > 0):
+    refined apart, since the pool's refinement ranks by the surface's violation, which a
+    certified plan close to an obstacle's bump can still show. An empty stack when the roadmap
+    holds no cycle."""
     s, problem, config = j.settings, j.problem, j.config
     found = discrete.discrete_plans(key, j.scene, problem, discrete.settings_of(s))
     plans = discrete.in_encoding(problem, found.plans, config.encoding)
     if s.refine_pool and found.times.size:
         plans = cand.refine_pool(problem, config, plans, found.times.size, cand.refinement_of(s))
-    return plans
+    return plans, int(found.times.size)
 
 
 def _retry(key, j: runs_lib.Job, pool):
