@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 from collision_oracle import collides
-from conftest import SWEEP_GA
+from conftest import SMALL, SWEEP_GA
 
 from jaxbump import load_result, load_scene, verify
 from jaxbump.evolution import ga
@@ -67,6 +67,39 @@ def test_two_seeds_by_two_rates_in_one_program(configs, tmp_path, capsys):
         np.testing.assert_allclose(states.population.task[b], one.population.task, atol=1e-5)
         np.testing.assert_allclose(states.energy[b], one.energy, rtol=1e-4)
     assert not np.array_equal(states.population.task[0], states.population.task[2])
+
+
+def test_each_run_is_the_solves_search(configs, tmp_path, monkeypatch):
+    """With cluster seeds: every run of the batch gets the solve's cluster seed
+    between its GA runs (a fixed tour for its second run) and the solve's stages after them,
+    and its plan is collision-free by shapely."""
+    finished, seeded = [], []
+    finish, next_start = sweep_lib.finish, sweep_lib.runs_lib.next_start
+
+    def spy_finish(j, runs, where):
+        sol = finish(j, runs, where)
+        finished.append((len(runs.candidates), [s.name for s in sol.stages]))
+        return sol
+
+    def spy_next_start(j, candidates, run, key, state):
+        start = next_start(j, candidates, run, key, state)
+        seeded.append(np.asarray(start.params.free_tour))
+        return start
+
+    monkeypatch.setattr(sweep_lib, "finish", spy_finish)
+    monkeypatch.setattr(sweep_lib.runs_lib, "next_start", spy_next_start)
+    # conftest.SMALL (3 runs): the stages after the GA are the pinned solve's programs
+    ga_table = "".join(f"{k} = {v}\n" for k, v in SMALL.items())
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_text(configs, "seeds = [0, 1]\n[ga]\n" + ga_table))
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert finished == [(3, ["runs", "final_dp", "refine_pool", "choice"])] * 2
+    assert len(seeded) == 4 and all(float(f) == 0.0 for f in seeded)  # the seed fixes the tour
+    scene = load_scene(configs / "scene1.toml")
+    with open(tmp_path / "out" / "sweep.csv") as f:
+        for r in csv.DictReader(f):
+            result = load_result(tmp_path / "out" / r["result"])
+            assert r["feasible"] == "True" and not collides(scene, result.to_dict(), 1e-3)
 
 
 @pytest.mark.parametrize(

@@ -86,6 +86,14 @@ def solve(
     runs = runs_lib.run_all(
         j, ck, progress=progress, checkpoint=checkpoint, checkpoint_every=checkpoint_every
     )
+    return finish(j, runs)
+
+
+def finish(j: runs_lib.Job, runs: runs_lib.Runs, where: str = "for the plan found") -> Solution:
+    """What a solve does after its GA runs (`solve`; a sweep's every run, after its batch's
+    runs): the final pool (`_final_pool`), the exact choice, the retry when every candidate
+    collides, and the Solution. `where`: how a non-finite objective names the plan."""
+    scene, s, config = j.scene, j.settings, j.config
     pool, stages = _final_pool(runs, j)
     plan, check, index = choose(scene, j.problem, config, pool)
     generations, runs_done = runs.generations, s.runs
@@ -93,7 +101,7 @@ def solve(
         plan, check, index, pool, more = _retry(runs.key, j, pool)
         generations, runs_done = generations + more, runs_done + 1
         stages.append(_stage("retry", j, runs, pool, generations, runs_done))
-    check_objective(scene, j.problem, plan, config, "for the plan found")
+    check_objective(scene, j.problem, plan, config, where)
     counts = dict(
         generations=generations,
         evaluations=s.population * (generations + runs_done),

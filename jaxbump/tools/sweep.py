@@ -1,13 +1,14 @@
-"""`jaxbump sweep`: many GA runs (scenes x seeds x rates) as few compiled programs.
+"""`jaxbump sweep`: many solves (scenes x seeds x rates), their GA runs as few compiled programs.
 
-A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, with the keys and
-random draws `jaxbump solve` makes for that seed and those rates (the batched program rounds float32
-in another order, so after many generations a run's plan is not bit for bit solve's). Runs whose
-scenes give Problems of one shape and whose settings give one static GAConfig form a batch: its GA
-is `ga.init` and `ga.chunk_generations` vmapped over the runs (problems, keys, rates and generation
-limits are traced, so they batch), one compiled program per batch whatever the number of seeds and
-rates. A run that terminates early idles (no-op steps) until its batch is done. The candidates of
-every run are then checked by the exact checker as in `pool.choose`.
+A sweep spec (TOML) names scenes, seeds and rates; every combination is one run, the search
+`jaxbump solve` makes for that seed and those rates, with its keys and random draws (the batched
+program rounds float32 in another order, so after many generations a run's plan is not bit for
+bit solve's). Runs whose scenes give Problems of one shape and whose settings give one static
+GAConfig form a batch: its GA runs are `ga.init` and `ga.chunk_generations` vmapped over the runs
+(problems, keys, rates and generation limits are traced, so they batch), one compiled program per
+batch whatever the number of seeds and rates. A run that terminates early idles (no-op steps)
+until its batch is done. Between GA runs each run gets the solve's next start (its cluster seed,
+`runs.next_start`), and after them the solve's stages and exact choice (`solver.finish`).
 
     scenes = ["../configs/scene1.toml"]   # paths relative to the spec file
     seeds = [0, 1]                        # or "0-9"
@@ -37,11 +38,12 @@ import numpy as np
 
 from jaxbump.evolution import ga, memory
 from jaxbump.evolution import settings as settings_lib
-from jaxbump.search.guard import check_objective
-from jaxbump.search.pool import choose, top_individuals
+from jaxbump.search import pool as cand
+from jaxbump.search import runs as runs_lib
+from jaxbump.search.pool import top_individuals
 from jaxbump.search.result import write_atomic
 from jaxbump.search.runs import Start, best_seeds, start_tours, successive
-from jaxbump.search.solver import make_result, memetic_info
+from jaxbump.search.solver import finish
 from jaxbump.world import tabular
 from jaxbump.world.problem import make_problem
 from jaxbump.world.scene import Scene, SceneError, check_ga_table, load_scene
@@ -289,15 +291,26 @@ def _starts(runs, sets, run: int):
     )
 
 
+def _row(tree, b: int):
+    """Run b's slice of a batched pytree."""
+    return jax.tree_util.tree_map(lambda x: x[b], tree)
+
+
 def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk=None):
     """Solve the runs of one batch together. Returns (Results in the order of runs, wall s)."""
     start = time.perf_counter()
     sets, config, problems, keys = _batch_inputs(runs, spec)
     s0 = sets[0]
     params = _stack([settings_lib.params_of(s) for s in sets])
+    jobs = [  # each run's solve: its stages after the GA runs are the solve's programs
+        runs_lib.job(
+            r.scene, make_problem(r.scene), s, config, settings_lib.params_of(s), None, chunk
+        )
+        for r, s in zip(runs, sets, strict=True)
+    ]
     max_gen = jnp.asarray([s.generations for s in sets], jnp.int32)
     max_stall = jnp.asarray([s.stall_generations for s in sets], jnp.int32)
-    candidates, total = [], np.zeros(len(runs), int)
+    candidates, total = [[] for _ in runs], np.zeros(len(runs), int)
 
     def done(s):
         return bool(np.all(np.asarray(ga.finished(s, max_gen, max_stall))))
@@ -318,40 +331,27 @@ def run_batch(runs: list[RunSpec], spec: SweepSpec, *, chunk: int = 25, on_chunk
 
         states, _ = ga.drive(states, advance, done, None if on_chunk is None else report)
         np.add(total, np.asarray(states.generation), out=total)
-        candidates.append(_top_batch(states, 1))
+        top = _top_batch(states, s0.candidates)
+        for b, own in enumerate(candidates):
+            own.append(cand.rows(top, b))
         return states
 
-    def after_run(run, _, states) -> Start:  # the solve's seeding, without cluster seeds
-        return Start(best_seeds(_top_batch, states, s0), _starts(runs, sets, run + 1), params)
+    def after_run(run, keys, states) -> Start:
+        if not cand.cluster_seeding(s0, None):  # the solve's plain seeding, batched
+            return Start(best_seeds(_top_batch, states, s0), _starts(runs, sets, run + 1), params)
+        starts = [  # the solve's cluster seed, run by run
+            runs_lib.next_start(j, candidates[b], run, keys[b], _row(states, b))
+            for b, j in enumerate(jobs)
+        ]
+        return Start(*(_stack(part) for part in zip(*starts, strict=True)))
 
     first = Start(None, _starts(runs, sets, 0), params)
-    _, states = successive(keys, s0.runs, first, one_run, after_run, split=_next_keys)
-    candidates.append(_top_batch(states, s0.candidates))
-    pools = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=1), *candidates)
+    keys, _ = successive(keys, s0.runs, first, one_run, after_run, split=_next_keys)
     results = []
     for b, (r, s) in enumerate(zip(runs, sets, strict=True)):
-        problem = jax.tree_util.tree_map(lambda x, b=b: x[b], problems)
-        pool = jax.tree_util.tree_map(lambda x, b=b: x[b], pools)
-        plan, check, _ = choose(r.scene, problem, config, pool)
+        done_runs = runs_lib.Runs(keys[b], candidates[b], [], int(total[b]), start)
         where = f"for run {r.index} (seed {r.seed}, rates {s.crossover_rate:g}/{s.mutation_rate:g})"
-        check_objective(r.scene, problem, plan, config, where)
-        info = memetic_info(s) if s.variant == "memetic" else {}
-        results.append(
-            (
-                make_result(
-                    r.scene,
-                    problem,
-                    plan,
-                    check,
-                    generations=int(total[b]),
-                    evaluations=s.population * (int(total[b]) + s.runs),
-                    seed=s.seed,
-                    wall_time_s=0.0,
-                    **info,
-                ),
-                s,
-            )
-        )
+        results.append((finish(jobs[b], done_runs, where).result, s))
     wall = time.perf_counter() - start
     return [(dataclasses.replace(res, wall_time_s=round(wall, 3)), s) for res, s in results], wall
 
