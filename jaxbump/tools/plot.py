@@ -6,6 +6,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon
+from matplotlib.ticker import EngFormatter
 
 import jaxbump.model.checker as verify_lib
 
@@ -154,6 +155,7 @@ def anytime(history, stages=()):
     ax_w.set_ylabel("cycle time (s)")
     ax_w.set_title("anytime: cycle time against wall time")
     ax_e.set_title("against evaluations")
+    ax_e.xaxis.set_major_formatter(EngFormatter())  # 20k, 40k: no overlapping digits
     ax_e.legend(fontsize=8)
     return fig
 
