@@ -20,16 +20,16 @@ def _metrics(active):
 
 
 def test_a_chunk_keeps_its_active_generations_with_even_wall_times():
-    part = history.of_chunk(2, _metrics([True, True, True, False]), 1.0, 4.0, 100, 7)
+    part = history.of_chunk(2, _metrics([True, True, True, False]), 1.0, 4.0, 7, 10)
     np.testing.assert_allclose(part.wall_s, [2.0, 3.0, 4.0])
     assert part.run.tolist() == [2, 2, 2]
     assert part.best_energy.tolist() == [10, 11, 12] and part.cycle_time.tolist() == [30, 31, 32]
-    assert part.evaluations.tolist() == [107, 114, 121]
+    assert part.evaluations.tolist() == [7 * 14, 7 * 15, 7 * 16]  # 10 done, 3 runs started
 
 
 def test_parts_and_stages_round_trip_through_the_csv(tmp_path):
-    a = history.of_chunk(0, _metrics([True, True]), 0.0, 1.0, 8, 8)
-    b = history.of_chunk(1, _metrics([True, False]), 1.0, 2.5, 32, 8)
+    a = history.of_chunk(0, _metrics([True, True]), 0.0, 1.0, 8, 0)
+    b = history.of_chunk(1, _metrics([True, False]), 1.0, 2.5, 8, 2)
     joined = history.joined([a, b])
     assert joined.run.tolist() == [0, 0, 1]
     assert len(history.joined([]).wall_s) == 0

@@ -73,11 +73,12 @@ class HistoryError(ValueError):
 
 
 def of_chunk(
-    run: int, metrics, wall_from: float, wall_to: float, evaluated: int = 0, population: int = 0
+    run: int, metrics, wall_from: float, wall_to: float, population: int = 0, before: int = 0
 ) -> History:
     """The generations a chunk did (ga.Metrics, its `active` ones), their wall times spread
-    evenly over (wall_from, wall_to]; `evaluated` objective evaluations before the chunk,
-    `population` more with each generation."""
+    evenly over (wall_from, wall_to], and the GA's objective evaluations after each: a
+    `population` for each generation (`before` of them over all runs before the chunk) and for
+    the start of each run up to `run`."""
     active = np.asarray(metrics.active)
     done = int(active.sum())
     return History(
@@ -86,7 +87,7 @@ def of_chunk(
         best_energy=np.asarray(metrics.best_energy)[active],
         mean_energy=np.asarray(metrics.mean_energy)[active],
         cycle_time=np.asarray(metrics.cycle_time)[active],
-        evaluations=evaluated + population * np.arange(1, done + 1, dtype=np.int64),
+        evaluations=population * (before + run + 1 + np.arange(1, done + 1, dtype=np.int64)),
     )
 
 

@@ -172,8 +172,7 @@ def run_all(
 ) -> Runs:
     """Every run of the settings (from checkpoint `ck`'s run on, when given)."""
     scene, problem, s, config = j.scene, j.problem, j.settings, j.config
-    tour, fixed_params = j.tour, fixed_tour_params(j.params)
-    fixed = fixed_tour_list(j)
+    tour, fixed = j.tour, fixed_tour_list(j)
     key = jax.random.key(s.seed) if ck is None else ck.key
     first_run = 0 if ck is None else ck.run
     candidates = [] if ck is None or ck.candidates.tour.shape[0] == 0 else [ck.candidates]
@@ -184,7 +183,7 @@ def run_all(
     first = Start(None, tour, first_params(j))
     if ck is not None and ck.run > 0 and cand.cluster_seeding(s, tour):
         # the run after a cluster seed keeps the tour it was given (every individual's)
-        first = Start(None, ck.state.best.tour, fixed_params)
+        first = Start(None, ck.state.best.tour, fixed_tour_params(j.params))
 
     def one_run(run, key, key_run, begin: Start):
         nonlocal total
@@ -197,9 +196,8 @@ def run_all(
 
         def on_chunk(state, metrics):
             now = time.perf_counter() - start
-            # evaluations before the chunk: every generation so far and each run's start
-            evaluated = s.population * (total + mark[0] + run + 1)
-            parts.append(history_lib.of_chunk(run, metrics, mark[1], now, evaluated, s.population))
+            done = total + mark[0]  # generations before the chunk, over all runs
+            parts.append(history_lib.of_chunk(run, metrics, mark[1], now, s.population, done))
             mark[:] = [int(state.generation), now, mark[2] + 1]
             if not np.isfinite(float(state.best_energy)):
                 plan = chrom_lib.decode(problem, state.best, config.encoding)
