@@ -52,7 +52,8 @@ def small_config(scene):
 
 # The sweeps' small GA, without motion samples ([ga] of a sweep spec): tests/test_sweep.py's
 # scene 1 x 2 seeds x 2 rates and each of tests/test_dask_sweep.py's batches of 4 runs of scene 1
-# are one compiled program.
+# are one compiled program. No refinement: the sweep's own mechanics are under test there (one
+# test runs the solve's stages after the GA, test_sweep.test_each_run_is_the_solves_search).
 SWEEP_GA = """[ga]
 population = 16
 generations = 6
@@ -61,6 +62,7 @@ runs = 1
 motion_samples = 0
 two_opt = 0
 elbow_flip = false
+refine_pool = 0
 """
 
 

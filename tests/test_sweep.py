@@ -89,10 +89,12 @@ def test_each_run_is_the_solves_search(configs, tmp_path, monkeypatch):
     monkeypatch.setattr(sweep_lib, "finish", spy_finish)
     monkeypatch.setattr(sweep_lib.runs_lib, "next_start", spy_next_start)
     # the batch of test_two_seeds_by_two_rates_in_one_program (its compiled GA) in two runs,
-    # with the cluster DP's size of conftest.SMALL (the pinned solve's compiled DP)
-    ga_table = (
-        SWEEP_GA.replace("runs = 1", "runs = 2") + f"cluster_seed = {SMALL['cluster_seed']}\n"
+    # with the cluster DP's size of conftest.SMALL (the pinned solve's compiled DP) and the
+    # refinement of one batch of candidates (pool.REFINE_BATCH)
+    ga_table = SWEEP_GA.replace("runs = 1", "runs = 2").replace(
+        "refine_pool = 0", "refine_pool = 4"
     )
+    ga_table += f"cluster_seed = {SMALL['cluster_seed']}\n"
     spec = tmp_path / "spec.toml"
     spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + ga_table))
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
