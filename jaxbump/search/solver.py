@@ -98,9 +98,10 @@ def finish(j: runs_lib.Job, runs: runs_lib.Runs, where: str = "for the plan foun
     plan, check, index = choose(scene, j.problem, config, pool)
     generations, runs_done = runs.generations, s.runs
     if not check.collision_free and s.retry_motion_factor and s.preset != "paper":
+        since, before = pool.tour.shape[0], stages[-1].cycle_time
         plan, check, index, pool, more = _retry(runs.key, j, pool)
         generations, runs_done = generations + more, runs_done + 1
-        stages.append(_stage("retry", j, runs, pool, generations, runs_done))
+        stages.append(_stage("retry", j, runs, pool, since, before, 0, generations, runs_done))
     check_objective(scene, j.problem, plan, config, where)
     counts = dict(
         generations=generations,
@@ -141,22 +142,28 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
     it holds without. `stages`: a `Stage` after the runs and after each stage that ran."""
     s, problem, config = j.settings, j.problem, j.config
     pool = cand.joined(*runs.candidates)
-    stages = [_stage("runs", j, runs, pool)]
+    stages = [_stage("runs", j, runs, pool, 0, float("nan"))]
+
+    def mark(name, since, certified=0):  # the pool only grows: only its new rows are costed
+        stages.append(_stage(name, j, runs, pool, since, stages[-1].cycle_time, certified))
+
     if s.refine_pool and s.final_dp_plans and cand.cluster_seeding(s, j.tour) and s.runs > 1:
+        since = pool.tour.shape[0]
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
-        stages.append(_stage("final_dp", j, runs, pool))
+        mark("final_dp", since)
     if s.refine_pool:
+        since = pool.tour.shape[0]
         pool = cand.refine_pool(problem, config, pool, s.refine_pool, cand.refinement_of(s))
-        stages.append(_stage("refine_pool", j, runs, pool))
+        mark("refine_pool", since)
     if s.roadmap and j.tour is None:
         plans, certified = _roadmap_plans(jax.random.fold_in(runs.key, 3000), j)
-        start = pool.tour.shape[0]
+        since = pool.tour.shape[0]
         pool = cand.joined(pool, plans)
-        stages.append(_stage("roadmap", j, runs, pool, certified=slice(start, start + certified)))
+        mark("roadmap", since, certified)
     if s.descent and s.descent_rounds:
-        start = pool.tour.shape[0]
+        since = pool.tour.shape[0]
         pool = cand.joined(pool, _descent_plans(jax.random.fold_in(runs.key, 4000), j, pool))
-        stages.append(_stage("descent", j, runs, pool, certified=slice(start, None)))
+        mark("descent", since, pool.tour.shape[0] - since)
     return pool, stages
 
 
@@ -165,21 +172,27 @@ def _stage(
     j: runs_lib.Job,
     runs: runs_lib.Runs,
     pool,
+    since: int,
+    before: float,
+    certified: int = 0,
     generations=None,
     done=None,
-    certified=None,
 ):
-    """The `Stage` a pool shows now: its fastest candidate of search violation at most [ga]
-    refine_pool_violation or among the rows `certified` (a slice: plans the stage certified
-    free, which a bump's fringe can show a violation on; NaN if none), the wall time since the
-    solve started, and the GA's generations and evaluations (the runs', unless given)."""
+    """The `Stage` a pool shows now, from its rows `since` on (those before showed `before`):
+    the fastest candidate of search violation at most [ga] refine_pool_violation or among the
+    first `certified` new rows (plans the stage certified free, which a bump's fringe can
+    show a violation on; NaN if none), the wall time since the solve started, and the GA's
+    generations and evaluations (the runs', unless given)."""
     s = j.settings
-    _, violations, times = (np.asarray(x) for x in cand.pool_terms(j.problem, pool, j.config))
-    clear = violations <= s.refine_pool_violation
-    if certified is not None:
-        clear[certified] = True
-    clear &= np.isfinite(times)
-    fastest = float(times[clear].min()) if clear.any() else float("nan")
+    fastest = before
+    if pool.tour.shape[0] > since:
+        new = cand.rows(pool, slice(since, None))
+        _, violations, times = (np.asarray(x) for x in cand.pool_terms(j.problem, new, j.config))
+        clear = violations <= s.refine_pool_violation
+        clear[:certified] = True
+        clear &= np.isfinite(times)
+        if clear.any():
+            fastest = float(np.fmin(before, times[clear].min()))
     generations = runs.generations if generations is None else generations
     evaluations = s.population * (generations + (s.runs if done is None else done))
     wall = time.perf_counter() - runs.start
