@@ -209,13 +209,14 @@ def _shape_key(problem) -> tuple:
 
 def batches(spec: SweepSpec) -> list[list[RunSpec]]:
     """Runs grouped into batches that share one compiled program: the same Problem shapes and
-    the same static settings (GAConfig, runs, seeding, candidates), at most spec.batch runs
-    each."""
+    the same static settings (GAConfig, candidates, runs and their seeding: plain or cluster
+    seeds, and how many), at most spec.batch runs each."""
     groups: dict = {}
     for run in runs_of(spec):
         s, config, _ = _resolved(run, spec)
-        key = (_shape_key(make_problem(run.scene)), config, s.runs, s.seeding_fraction)
-        key += (s.candidates,)
+        # what the batch's runs share between GA runs: the seeds' shape and kind (after_run)
+        seeding = (s.runs, s.seeding_fraction, cand.cluster_seeding(s, None), s.cluster_seed_plans)
+        key = (_shape_key(make_problem(run.scene)), config, s.candidates, *seeding)
         groups.setdefault(key, []).append(run)
     out = []
     for runs in groups.values():
