@@ -114,7 +114,9 @@ def test_min_plus_and_the_leg_table_are_brute_force():
     np.fill_diagonal(w, np.inf)
     x, y = rng.uniform(size=(4, 6)), rng.uniform(size=(6, 3))
     want = (x[:, :, None] + y[None]).min(axis=1)
-    np.testing.assert_allclose(np.asarray(legs.min_plus(jnp.asarray(x), jnp.asarray(y), 3)), want)
+    np.testing.assert_allclose(
+        np.asarray(roadmap.min_plus(jnp.asarray(x), jnp.asarray(y), 3)), want
+    )
     rm = roadmap.Roadmap(jnp.zeros((n, 2)), jnp.asarray(w, jnp.float32))
     table = legs.leg_table(rm, m, k, r)
     c = m * k
@@ -136,6 +138,78 @@ def test_min_plus_and_the_leg_table_are_brute_force():
                 assert len(path) == int(table.hops[a, b]) + 2 == best_h + 2
                 total = sum(w[p, q] for p, q in itertools.pairwise(path))
                 np.testing.assert_allclose(total, best, rtol=1e-6)
+
+
+@pytest.mark.parametrize("m,k,v,r", [(3, 2, 3, 2), (4, 2, 2, 1), (3, 1, 3, 3)])
+def test_an_edges_bound_is_below_every_cycle_through_it(m, k, v, r):
+    """Every cycle over every tour, candidate choice and via sequence (at most r a leg,
+    repeats allowed): each of its edges' cycle_bounds is at most its time, and at least the
+    edge's own time plus M - 1 times the fastest first move out of a candidate."""
+    rng = np.random.default_rng(m * 100 + k * 10 + r)
+    n, c = m * k + v, m * k
+    w = rng.uniform(0.5, 3.0, (n, n))
+    w[rng.uniform(size=(n, n)) < 0.25] = np.inf
+    w = np.minimum(w, w.T)
+    np.fill_diagonal(w, np.inf)
+    bound = roadmap.cycle_bounds(w, m, k, r)
+    np.testing.assert_array_equal(bound, bound.T)
+    paths = [p for h in range(r + 1) for p in itertools.product(range(c, n), repeat=h)]
+    through = np.full((n, n), np.inf)  # the fastest cycle through every edge, by enumeration
+    for order in itertools.permutations(range(1, m)):
+        tour = (0, *order)
+        for picks in itertools.product(range(k), repeat=m):
+            ends = [t * k + p for t, p in zip(tour, picks, strict=True)]
+            legs_ = []
+            for i in range(m):
+                a, b = ends[i], ends[(i + 1) % m]
+                options = []
+                for seq in paths:
+                    nodes = [a, *seq, b]
+                    edges = list(itertools.pairwise(nodes))
+                    options.append((sum(w[x, y] for x, y in edges), edges))
+                legs_.append(options)
+            for combo in itertools.product(*legs_):
+                total = sum(t for t, _ in combo)
+                if not np.isfinite(total):
+                    continue
+                for _, edges in combo:
+                    for x, y in edges:
+                        through[x, y] = through[y, x] = min(through[x, y], total)
+    used = np.isfinite(through)
+    assert used.any()
+    assert np.all(bound[used] <= through[used] * (1 + roadmap.BOUND_ROUNDING))
+    # and it counts the edge itself and the other task points' fastest legs
+    leave = w[:c].min(axis=1)
+    assert np.all(bound[used] >= (w[used] + (m - 1) * leave.min()) * (1 - roadmap.BOUND_ROUNDING))
+
+
+def test_a_pruned_roadmap_keeps_every_cycle_faster_than_its_bound_and_checks_fewer_edges():
+    """Scene I on a small roadmap, unpruned and pruned at 1.02 x its fastest cycle: the same
+    fastest cycle (and the same tours below the bound), and fewer edges certified."""
+    scene = load_scene(CONFIGS / "scene1.toml")
+    problem = make_problem(scene)
+    rs = discrete.RoadmapSettings(
+        candidates=12,
+        vias=80,
+        oversample=4,
+        via_sigma=0.3,
+        edge_samples=(8, 32),
+        enumerate_tours=100,
+        tours=tours.TourSearch(8, 2, 0.75, 0.3, 1),
+        plans=4,
+    )
+    key = jax.random.PRNGKey(3)
+    full, _ = discrete.build_roadmap(key, scene, problem, rs)
+    best = discrete.discrete_plans(key, scene, problem, rs).times
+    assert best.size and np.isfinite(best[0])
+    upper = 1.02 * float(best[0])
+    pruned, _ = discrete.build_roadmap(key, scene, problem, rs, upper)
+    got = discrete.discrete_plans(key, scene, problem, rs, upper).times
+    np.testing.assert_allclose(got[0], best[0], rtol=1e-6)
+    assert np.sum(np.isfinite(pruned.time)) < np.sum(np.isfinite(full.time))
+    # every edge the pruned roadmap certified, the full one certified at the same time
+    kept = np.isfinite(np.asarray(pruned.time))
+    np.testing.assert_array_equal(np.asarray(pruned.time)[kept], np.asarray(full.time)[kept])
 
 
 def test_fill_subdivides_without_changing_the_motion_or_its_time():

@@ -73,8 +73,10 @@ class DiscretePlans(NamedTuple):
     stage_s: dict
 
 
-def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings):
-    """(Roadmap, Obstacles): task candidates, vias and their certified edges."""
+def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, upper=np.inf):
+    """(Roadmap, Obstacles): task candidates, vias and their certified edges; with a finite
+    `upper` (s, a plan known free), only the edges that may be in a faster cycle
+    (`roadmap.edge_table`)."""
     obs = roadmap_lib.obstacles_of(scene)
     key_c, key_v = jax.random.split(key)
     cands, _ = _candidates_jit(key_c, problem, obs, rs.candidates, rs.oversample)
@@ -84,7 +86,19 @@ def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings):
     # a task with fewer free IK solutions than K repeats one: still a usable node
     ok = jnp.concatenate([jnp.ones(m * k, bool), ok_v])
     pairs = roadmap_lib.edge_pairs(nodes.shape[0], m * k, k)
-    time_table = roadmap_lib.edge_table(problem, obs, nodes, ok, pairs, rs.edge_samples, 1024)
+    time_table = roadmap_lib.edge_table(
+        problem,
+        obs,
+        nodes,
+        ok,
+        pairs,
+        rs.edge_samples,
+        1024,
+        num_tasks=m,
+        k=k,
+        r=scene.intermediate,
+        upper=upper,
+    )
     return roadmap_lib.Roadmap(nodes, time_table), obs
 
 
@@ -166,9 +180,13 @@ def in_encoding(problem: Problem, plans: chrom_lib.Chromosome, encoding: str):
     return chrom_lib.Chromosome(decoded.tour, decoded.task_configs, decoded.intermediate_configs)
 
 
-def discrete_plans(key, scene: Scene, problem: Problem, rs: RoadmapSettings) -> DiscretePlans:
+def discrete_plans(
+    key, scene: Scene, problem: Problem, rs: RoadmapSettings, upper: float = np.inf
+) -> DiscretePlans:
     """The best `rs.plans` distinct tours' best cycles on a fresh roadmap, as keyed
-    chromosomes (an empty stack when the roadmap holds no certified cycle)."""
+    chromosomes (an empty stack when the roadmap holds no certified cycle). With a finite
+    `upper` (s: the time of a plan known free) the roadmap holds exactly the cycles faster
+    than that (`roadmap.cycle_bounds`), and those slower as far as its pruned edges allow."""
     key_map, key_tours = jax.random.split(key)
     m, k = scene.num_tasks, rs.candidates
     clock = time.perf_counter()
@@ -180,7 +198,7 @@ def discrete_plans(key, scene: Scene, problem: Problem, rs: RoadmapSettings) -> 
         stage_s[name] = round(now - clock, 3)
         clock = now
 
-    roadmap, _ = build_roadmap(key_map, scene, problem, rs)
+    roadmap, _ = build_roadmap(key_map, scene, problem, rs, upper)
     jax.block_until_ready(roadmap.time)
     lap("roadmap")
     legs = _legs_jit(roadmap, m, k, scene.intermediate)

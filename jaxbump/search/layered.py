@@ -203,8 +203,8 @@ def _identity(k: int) -> jax.Array:
 
 
 def min_plus(a, b) -> jax.Array:
-    """(X, Z) = min_y a[x, y] + b[y, z]: `legs.min_plus` in one block (K rows are few)."""
-    return legs_lib.min_plus(a, b, a.shape[0])
+    """(X, Z) = min_y a[x, y] + b[y, z]: `roadmap.min_plus` in one block (K rows are few)."""
+    return roadmap_lib.min_plus(a, b, a.shape[0])
 
 
 def leg_dp(w, r: int) -> LegDP:

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump.search.roadmap import Roadmap
+from jaxbump.search.roadmap import Roadmap, min_plus
 
 
 class Legs(NamedTuple):
@@ -27,19 +27,6 @@ class Legs(NamedTuple):
 
     time: jax.Array
     hops: jax.Array
-
-
-def min_plus(a, b, block: int = 64) -> jax.Array:
-    """(X, Z) = min_y a[x, y] + b[y, z], in row blocks of `block` so that the (block, Y, Z)
-    sums stay small."""
-    x = a.shape[0]
-    pad = -x % block
-    rows = jnp.concatenate([a, jnp.full((pad, a.shape[1]), jnp.inf, a.dtype)])
-    out = jax.lax.map(
-        lambda r: jnp.min(r[:, :, None] + b[None, :, :], axis=1),
-        rows.reshape(-1, block, a.shape[1]),
-    )
-    return out.reshape(-1, b.shape[1])[:x]
 
 
 def leg_table(roadmap: Roadmap, num_tasks: int, k: int, r: int) -> Legs:

@@ -20,6 +20,13 @@ a leg table and `jaxbump.search.tours` into cycles.
   (c_i + c_{i+1} - sweep / S) / 2: an edge is free when every such bound clears the required
   clearance (the same certificate as the exact checker's, `jaxbump.model.checker`, at a fixed
   S). An edge that cannot be certified is absent, never assumed free.
+- **Pruning** (`cycle_bounds`): given the time U of a plan known to be free, most edges can be
+  shown to lie in no cycle faster than U without a check. An edge's eq. 6 time bounds its
+  certified time from below, so the fastest cycle through it with every edge at its bound
+  (its leg a -> edge -> b, then the fastest walk of M - 1 legs back from b to a; min-plus
+  products) bounds every cycle that uses it. Only edges whose bound is below U are certified,
+  and the bounds are taken again before each pose count (the edges found blocked raise them),
+  so the roadmap's cycles faster than U are exactly those of the unpruned roadmap.
 
 Geometry is exact (segments or capsules against the obstacle polygons and the walls, in the
 unit square, float32 with a margin); the bump surface plays no part. The exact checker
@@ -43,6 +50,9 @@ from jaxbump.world.scene import Scene
 # Unit-square lengths added to the required clearance: float32 rounding of a clearance near 1
 # is ~1e-7; the float64 checker then never finds a certified edge below the requirement.
 FLOAT32_MARGIN = 1e-5
+# Relative: a float32 sum of a few dozen edge times is within this of the float64 one, so an
+# edge is pruned only when its cycle bound is above `upper` by more than rounding.
+BOUND_ROUNDING = 1e-5
 
 
 class Obstacles(NamedTuple):
@@ -294,16 +304,114 @@ def certified_times(problem: Problem, obs: Obstacles, a, b, samples, block: int 
     return times
 
 
-def edge_table(problem: Problem, obs: Obstacles, nodes, ok, pairs, samples, block: int):
+def min_plus(a, b, block: int = 64) -> jax.Array:
+    """(X, Z) = min_y a[x, y] + b[y, z], in row blocks of `block` so that the (block, Y, Z)
+    sums stay small."""
+    x = a.shape[0]
+    pad = -x % block
+    rows = jnp.concatenate([a, jnp.full((pad, a.shape[1]), jnp.inf, a.dtype)])
+    out = jax.lax.map(
+        lambda r: jnp.min(r[:, :, None] + b[None, :, :], axis=1),
+        rows.reshape(-1, block, a.shape[1]),
+    )
+    return out.reshape(-1, b.shape[1])[:x]
+
+
+def cycle_bounds(w, num_tasks: int, k: int, r: int) -> jax.Array:
+    """(N, N) s: for every edge of a roadmap whose edge times are bounded below by w (N, N; inf
+    where an edge is absent, the K candidates of each of `num_tasks` task points first, then
+    the vias), a lower bound of every cycle that uses the edge, with at most r vias a leg.
+
+    A cycle through an edge holds the leg that uses it, from a candidate a to a candidate b of
+    another task point, and then returns from b to a in M - 1 more legs. With D the fastest
+    paths of w (candidate to via, at most r vias) and L the legs of w, the return costs at
+    least the fastest walk of M - 1 legs of L from b to a (tasks may repeat: a relaxation), and
+    the edge's leg at least the fastest path a -> edge -> b (the hop counts on the two sides
+    relaxed to at most r each). Every term is a min-plus product. Symmetric, as w is; float32,
+    so exact up to a relative ~1e-6 (`edge_table` prunes with BOUND_ROUNDING above that)."""
+    w = jnp.asarray(w, jnp.float32)
+    m, c = num_tasks, num_tasks * k
+    task = jnp.arange(c) // k
+    same = task[:, None] == task[None, :]
+    inf = jnp.float32(jnp.inf)
+    cc = jnp.where(same, inf, w[:c, :c])
+    has_vias = bool(r) and w.shape[0] > c
+    if has_vias:
+        cv, vv = w[:c, c:], w[c:, c:]
+        reach = dfrom = cv  # (C, V): candidate -> via, the via last
+        for _ in range(r - 1):
+            reach = min_plus(reach, vv)
+            dfrom = jnp.minimum(dfrom, reach)
+        leg = jnp.where(same, inf, jnp.minimum(cc, min_plus(dfrom, dfrom.T)))
+    else:
+        leg = cc
+    walk = leg
+    for _ in range(m - 2):
+        walk = min_plus(walk, leg)
+    back = jnp.where(same, inf, walk.T)  # back[a, b]: the fastest return from b to a
+    bound = jnp.full(w.shape, inf).at[:c, :c].set(cc + back)
+    if has_vias:
+        # first move a -> u: then u -> b (dfrom reversed) and back to a
+        first = min_plus(dfrom.T, back.T)  # (V, C): first[u, a]
+        bound = bound.at[:c, c:].set(cv + first.T)
+        # last move u -> b: a -> u before it and back to a after
+        last = min_plus(dfrom.T, back)  # (V, C): last[u, b]
+        bound = bound.at[c:, :c].set(cv.T + last)
+        if r > 1:
+            bound = bound.at[c:, c:].set(vv + min_plus(dfrom.T, first.T))
+    return jnp.minimum(bound, bound.T)
+
+
+_cycle_bounds_jit = jax.jit(cycle_bounds, static_argnums=(1, 2, 3))
+
+
+def edge_table(
+    problem: Problem,
+    obs: Obstacles,
+    nodes,
+    ok,
+    pairs,
+    samples,
+    block: int,
+    *,
+    num_tasks: int,
+    k: int,
+    r: int,
+    upper: float = np.inf,
+):
     """(N, N) s: the eq. 6 time of every certified edge among `pairs` (E, 2) of usable nodes
-    (N, n; `ok`), both ways, inf elsewhere (`certified_times`)."""
+    (N, n; `ok`), both ways, inf elsewhere. Each pose count of `samples` (increasing) is tried
+    on the edges still undecided, as `certified_times` does; with a finite `upper` (the time
+    of a plan known free) only those whose `cycle_bounds` is below it, the bounds taken again
+    before every pose count. An edge left undecided is absent."""
     pairs = np.asarray(pairs)
     pairs = pairs[np.asarray(ok)[pairs].all(axis=1)]
-    nodes_np = np.asarray(nodes)
-    times = certified_times(
-        problem, obs, nodes_np[pairs[:, 0]], nodes_np[pairs[:, 1]], samples, block
-    )
-    table = np.full((nodes.shape[0],) * 2, np.inf, np.float32)
+    nodes_np = np.asarray(nodes, np.float32)
+    a, b = nodes_np[pairs[:, 0]], nodes_np[pairs[:, 1]]
+    n = nodes.shape[0]
+    w = np.full((n, n), np.inf)
+    if np.isfinite(upper) and len(pairs):
+        lower = np.asarray(move_time(problem, jnp.asarray(a), jnp.asarray(b)), np.float64)
+        w[pairs[:, 0], pairs[:, 1]] = w[pairs[:, 1], pairs[:, 0]] = lower
+    times = np.full(len(pairs), np.inf, np.float32)
+    todo = np.arange(len(pairs))
+    for count in samples:
+        if np.isfinite(upper) and len(todo):
+            bound = np.asarray(_cycle_bounds_jit(w, num_tasks, k, r))[
+                pairs[todo, 0], pairs[todo, 1]
+            ]
+            keep = bound < upper * (1 + BOUND_ROUNDING)
+            gone = todo[~keep]
+            w[pairs[gone, 0], pairs[gone, 1]] = w[pairs[gone, 1], pairs[gone, 0]] = np.inf
+            todo = todo[keep]
+        if not len(todo):
+            break
+        t, blocked = certify_once(problem, obs, a[todo], b[todo], count, block)
+        times[todo] = t
+        gone = todo[blocked]
+        w[pairs[gone, 0], pairs[gone, 1]] = w[pairs[gone, 1], pairs[gone, 0]] = np.inf
+        todo = todo[~np.isfinite(t) & ~blocked]
+    table = np.full((n, n), np.inf, np.float32)
     table[pairs[:, 0], pairs[:, 1]] = times
     table[pairs[:, 1], pairs[:, 0]] = times
     return jnp.asarray(table)

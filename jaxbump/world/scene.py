@@ -259,6 +259,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "roadmap_tour_generations": (integer(1, 100_000), 60),
         "roadmap_tour_inversion": (number(0.0, 1.0), 0.3),
         "roadmap_plans": (integer(1, 1024), 8),
+        "roadmap_slack": (number(0.0, 100.0), 0.1),
         # The layered descent (jaxbump.search.layered): the exact DP over configurations for
         # the fastest tours of the pool, iterated around them; its plans join the candidates.
         "descent": (integer(0, 1024), 0),
