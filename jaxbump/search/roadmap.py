@@ -245,9 +245,11 @@ def edge_pairs(num_nodes: int, num_candidates: int, k: int) -> np.ndarray:
 
 
 def edge_stages(most: int) -> tuple[int, ...]:
-    """The pose counts `certified_times` tries a move with: 8, then four times more, up to
-    `most`."""
-    stages = [8]
+    """The pose counts `certified_times` tries a move with: 2, then four times more, up to
+    `most`. Most moves between two free nodes that are not free pass through an obstacle and
+    are blocked at their middle pose, so trying few poses first saves most of the work; a move
+    certified or blocked with fewer poses is not tried again."""
+    stages = [2]
     while stages[-1] < most:
         stages.append(min(4 * stages[-1], most))
     return tuple(stages)
