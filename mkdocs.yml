@@ -15,6 +15,7 @@ nav:
   - Algorithm: algorithm.md
   - Quality: quality.md
   - Performance: performance.md
+  - Roadmap pruning: roadmap/roadmap_cost.md
   - The paper's scenes: paper.md
   - Architecture: architecture.md
   - API reference:

@@ -66,11 +66,13 @@ def settings_of(s) -> RoadmapSettings:
 
 class DiscretePlans(NamedTuple):
     """plans: keyed chromosomes (P, ...) best first; times: (P,) s, their eq. 6 cycle times as
-    the legs add them (inf: no certified cycle for that tour); stage_s: seconds per stage."""
+    the legs add them (inf: no certified cycle for that tour); stage_s: seconds per stage;
+    edges: how many edges the roadmap certified."""
 
     plans: chrom_lib.Chromosome
     times: np.ndarray
     stage_s: dict
+    edges: int = 0
 
 
 def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, upper=np.inf):
@@ -199,7 +201,7 @@ def discrete_plans(
         clock = now
 
     roadmap, _ = build_roadmap(key_map, scene, problem, rs, upper)
-    jax.block_until_ready(roadmap.time)
+    edges = int(np.isfinite(np.asarray(roadmap.time)).sum()) // 2
     lap("roadmap")
     legs = _legs_jit(roadmap, m, k, scene.intermediate)
     jax.block_until_ready(legs.time)
@@ -217,6 +219,6 @@ def discrete_plans(
         empty = chrom_lib.Chromosome(
             jnp.zeros((0, m), jnp.int32), jnp.zeros((0, m, n)), jnp.zeros((0, m, r, n))
         )
-        return DiscretePlans(empty, np.zeros(0), stage_s)
+        return DiscretePlans(empty, np.zeros(0), stage_s, edges)
     stack = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *chroms)
-    return DiscretePlans(stack, np.asarray(found), stage_s)
+    return DiscretePlans(stack, np.asarray(found), stage_s, edges)

@@ -18,8 +18,8 @@ from jaxbump.evolution import constraint, ga, memetic, memory
 from jaxbump.evolution import settings as settings_lib
 from jaxbump.evolution.settings import Settings
 from jaxbump.model import chromosome as chrom_lib
-from jaxbump.model import kinematics, objective
-from jaxbump.model.checker import POSITION_TOLERANCE, Verification, verify
+from jaxbump.model import objective
+from jaxbump.model.checker import Verification, missed_tasks, verify
 from jaxbump.search import checkpoint as checkpoint_lib
 from jaxbump.search import discrete, layered
 from jaxbump.search import history as history_lib
@@ -237,20 +237,13 @@ def _descent_plans(key, j: runs_lib.Job, pool):
     return discrete.in_encoding(problem, stack, config.encoding)
 
 
-def known_free_time(problem, obs, plans, samples) -> float:
-    """s: the least eq. 7 cycle time of the plans (P, ...) whose tips are on their points
-    (within checker.POSITION_TOLERANCE) and whose every move the roadmap's check certifies
-    free (`roadmap.certified_times`); inf when there is none."""
-    tips = kinematics.forward_kinematics(plans.task_configs, problem.link_lengths, problem.base)
-    miss = jnp.linalg.norm(tips[..., -1, :] - problem.tasks[plans.tour], axis=-1).max(axis=-1)
-    seq = np.asarray(jax.vmap(objective.configuration_sequence)(plans), np.float32)
-    ends = np.roll(seq, -1, axis=1)
-    n = seq.shape[-1]
-    times = roadmap_lib.certified_times(
-        problem, obs, seq.reshape(-1, n), ends.reshape(-1, n), samples
-    ).reshape(seq.shape[:2])
-    total = np.where(np.asarray(miss) <= POSITION_TOLERANCE, times.sum(axis=1), np.inf)
-    return float(total.min()) if total.size else float("inf")
+def known_free_time(scene: Scene, problem, config, pool) -> float:
+    """s: the eq. 7 cycle time of the plan a solve would return from `pool` now (`choose`), if
+    the exact checker finds it collision-free and on every task point; inf otherwise."""
+    plan, check, _ = choose(scene, problem, config, pool)
+    if not check.collision_free or missed_tasks(scene, plan, check):
+        return float("inf")
+    return float(objective.cycle_time(problem, plan))
 
 
 def _roadmap_plans(key, j: runs_lib.Job, pool):
@@ -259,14 +252,11 @@ def _roadmap_plans(key, j: runs_lib.Job, pool):
     refined apart, since the pool's refinement ranks by the surface's violation, which a
     certified plan close to an obstacle's bump can still show. An empty stack when the roadmap
     holds no cycle. The roadmap certifies only the edges of cycles up to [ga] roadmap_slack
-    above the pool's fastest certified plan (`known_free_time`; all of them when there is
-    none)."""
+    slower than the plan the pool holds now (`known_free_time`; all of them when the pool
+    holds none that is free and on its points)."""
     s, problem, config = j.settings, j.problem, j.config
-    rs = discrete.settings_of(s)
-    decoded = jax.vmap(lambda c: chrom_lib.decode(problem, c, config.encoding))(pool)
-    obs = roadmap_lib.obstacles_of(j.scene)
-    upper = (1 + s.roadmap_slack) * known_free_time(problem, obs, decoded, rs.edge_samples)
-    found = discrete.discrete_plans(key, j.scene, problem, rs, upper)
+    upper = (1 + s.roadmap_slack) * known_free_time(j.scene, problem, config, pool)
+    found = discrete.discrete_plans(key, j.scene, problem, discrete.settings_of(s), upper)
     plans = discrete.in_encoding(problem, found.plans, config.encoding)
     if s.refine_pool and found.times.size:
         plans = cand.refine_pool(problem, config, plans, found.times.size, cand.refinement_of(s))
