@@ -183,14 +183,11 @@ def test_an_edges_bound_is_below_every_cycle_through_it(m, k, v, r):
     assert np.all(bound[used] >= (w[used] + (m - 1) * leave.min()) * (1 - roadmap.BOUND_ROUNDING))
 
 
-def test_a_pruned_roadmap_keeps_every_cycle_faster_than_its_bound_and_checks_fewer_edges():
-    """Scene I on a small roadmap, unpruned and pruned at 1.02 x its fastest cycle: the same
-    fastest cycle (and the same tours below the bound), and fewer edges certified."""
-    scene = load_scene(CONFIGS / "scene1.toml")
-    problem = make_problem(scene)
-    rs = discrete.RoadmapSettings(
-        candidates=12,
-        vias=80,
+def small_roadmap(candidates: int, vias: int) -> discrete.RoadmapSettings:
+    """A roadmap small enough for a test: few candidates and vias, two pose counts."""
+    return discrete.RoadmapSettings(
+        candidates=candidates,
+        vias=vias,
         oversample=4,
         via_sigma=0.3,
         edge_samples=(8, 32),
@@ -198,6 +195,14 @@ def test_a_pruned_roadmap_keeps_every_cycle_faster_than_its_bound_and_checks_few
         tours=tours.TourSearch(8, 2, 0.75, 0.3, 1),
         plans=4,
     )
+
+
+def test_a_pruned_roadmap_keeps_every_cycle_faster_than_its_bound_and_checks_fewer_edges():
+    """Scene I on a small roadmap, unpruned and pruned at 1.02 x its fastest cycle: the same
+    fastest cycle (and the same tours below the bound), and fewer edges certified."""
+    scene = load_scene(CONFIGS / "scene1.toml")
+    problem = make_problem(scene)
+    rs = small_roadmap(12, 80)
     key = jax.random.PRNGKey(3)
     full, _ = discrete.build_roadmap(key, scene, problem, rs)
     best = discrete.discrete_plans(key, scene, problem, rs).times
@@ -276,16 +281,7 @@ def test_discrete_plans_are_collision_free_on_their_points_and_as_fast_as_their_
     DP's; the exact checker agrees."""
     scene = load_scene(CONFIGS / "scene1.toml")
     problem = make_problem(scene)
-    rs = discrete.RoadmapSettings(
-        candidates=16,
-        vias=120,
-        oversample=4,
-        via_sigma=0.3,
-        edge_samples=(8, 32),
-        enumerate_tours=100,
-        tours=tours.TourSearch(8, 2, 0.75, 0.3, 1),
-        plans=4,
-    )
+    rs = small_roadmap(16, 120)
     found = discrete.discrete_plans(jax.random.PRNGKey(0), scene, problem, rs)
     assert found.times.size >= 1 and set(found.stage_s) == {"roadmap", "legs", "tours", "plans"}
     for i, want in enumerate(found.times):
