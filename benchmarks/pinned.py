@@ -31,9 +31,10 @@ from cli_args import parse_seeds  # benchmarks/, the script's folder
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ("scene1", "scene2", "scene3")
-# cluster_seed 16 (the default 128): the cluster DP's stages run as in the default solve, on
-# fewer candidates per task, so that the suite's three scenes x three seeds take less time.
-SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
+# cluster_seed 16 (the default 128), roadmap 16 and roadmap_vias 120 (64 and 1600): the cluster
+# DP's and the roadmap's stages run as in the default solve, on fewer candidates per task, so
+# that the suite's three scenes x three seeds take less time.
+SMALL = {"population": 16, "generations": 4, "cluster_seed": 16, "roadmap": 16, "roadmap_vias": 120}
 
 
 def document(scene_name: str, seed: int, overrides: dict) -> dict:

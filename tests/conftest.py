@@ -23,19 +23,27 @@ else:
 # checks the two agree): every stage of the default solve on a small GA. A test that solves a
 # shipped scene with these settings loads the pinned test's compiled programs from the shared
 # cache instead of compiling its own.
-SMALL = {"population": 16, "generations": 4, "cluster_seed": 16}
+SMALL = {
+    "population": 16,
+    "generations": 4,
+    "cluster_seed": 16,
+    "roadmap": 16,
+    "roadmap_vias": 120,
+}
 
 
 def small_scene(folder: Path, name: str) -> tuple[Path, list[str]]:
     """SMALL for the CLI: a copy of configs/<name>.toml in `folder` whose [ga] table sets
-    cluster_seed (the CLI has no flag for it), and the `jaxbump solve` arguments that set the
-    rest. A CLI solve of it is the pinned test's solve of that scene, on its compiled programs."""
+    the keys the CLI has no flag for (cluster_seed, roadmap, ...), and the `jaxbump solve`
+    arguments that set the rest. A CLI solve of it is the pinned test's solve of that scene, on
+    its compiled programs."""
     text = (CONFIGS / f"{name}.toml").read_text()
     if "\n[ga]" not in text:
         text += "\n[ga]\n"
     lines = text.splitlines()
     at = lines.index("[ga]") + 1
-    lines.insert(at, f"cluster_seed = {SMALL['cluster_seed']}")
+    flags = ("population", "generations")
+    lines[at:at] = [f"{k} = {v}" for k, v in SMALL.items() if k not in flags]
     path = Path(folder) / f"{name}.toml"
     path.write_text("\n".join(lines) + "\n")
     args = ["--population", str(SMALL["population"]), "--generations", str(SMALL["generations"])]
@@ -63,6 +71,7 @@ motion_samples = 0
 two_opt = 0
 elbow_flip = false
 refine_pool = 0
+roadmap = 0
 """
 
 

@@ -194,6 +194,7 @@ def small_roadmap(candidates: int, vias: int) -> discrete.RoadmapSettings:
         enumerate_tours=100,
         tours=tours.TourSearch(8, 2, 0.75, 0.3, 1),
         plans=4,
+        edges=0,
     )
 
 
@@ -215,6 +216,37 @@ def test_a_pruned_roadmap_keeps_every_cycle_faster_than_its_bound_and_checks_few
     # every edge the pruned roadmap certified, the full one certified at the same time
     kept = np.isfinite(np.asarray(pruned.time))
     np.testing.assert_array_equal(np.asarray(pruned.time)[kept], np.asarray(full.time)[kept])
+
+
+def test_a_roadmap_on_an_edge_budget_holds_every_cycle_faster_than_its_bound():
+    """Scene II on a small roadmap, every edge tried and, budgeted, at most 3/5 as many as the
+    full one certifies (most of the edges of the fastest bounds are blocked): the budgeted
+    one tries at most its budget, certifies each edge it tries as the full one does, and every
+    tour's fastest cycle below its bound `below` is the full roadmap's (slower ones may be
+    missing, never faster)."""
+    scene = load_scene(CONFIGS / "scene2.toml")
+    problem = make_problem(scene)
+    rs = small_roadmap(12, 80)
+    key = jax.random.PRNGKey(5)
+    full, _ = discrete.build_roadmap(key, scene, problem, rs)
+    assert full.below == np.inf
+    budget = int(np.isfinite(np.asarray(full.time)).sum()) // 2 * 3 // 5
+    part, _ = discrete.build_roadmap(key, scene, problem, rs._replace(edges=budget))
+    kept = np.isfinite(np.asarray(part.time))
+    assert 0 < kept.sum() // 2 <= budget and np.isfinite(part.below)
+    np.testing.assert_array_equal(np.asarray(part.time)[kept], np.asarray(full.time)[kept])
+    m, k, r = scene.num_tasks, rs.candidates, scene.intermediate
+    every = jnp.asarray(tours.enumerated_tours(m))
+
+    def cycles(rm):
+        legs_of = discrete._legs_jit(rm, m, k, r)
+        return np.asarray(tours.cycle_times(legs_of.time, every, k), np.float64)
+
+    want, got = cycles(full), cycles(part)
+    fast = want < part.below
+    assert fast.any(), "the budget leaves no cycle below its bound: the test shows nothing"
+    np.testing.assert_allclose(got[fast], want[fast], rtol=1e-6)
+    assert np.all(got >= want * (1 - 1e-6))
 
 
 def test_fill_subdivides_without_changing_the_motion_or_its_time():
@@ -307,8 +339,37 @@ def test_a_solve_with_the_roadmap_is_never_slower_than_without_and_stays_free():
     from jaxbump import solve
 
     scene = load_scene(CONFIGS / "scene1.toml")
-    without = solve(scene, seed=0, **SMALL).result.to_dict()
-    small_roadmap = dict(roadmap=16, roadmap_vias=120, roadmap_plans=2, roadmap_edge_samples=32)
-    with_it = solve(scene, seed=0, **SMALL, **small_roadmap).result.to_dict()
+    without = solve(scene, seed=0, **{**SMALL, "roadmap": 0}).result.to_dict()
+    with_it = solve(scene, seed=0, **SMALL).result.to_dict()  # a small roadmap
     assert with_it["collision_free"] and not collides(scene, with_it, max_step=5e-4)
     assert with_it["cycle_time"] <= without["cycle_time"]
+
+
+def test_with_no_free_plan_in_the_pool_a_probe_roadmap_gives_the_roadmap_its_bound(monkeypatch):
+    """A GA too small to find a free plan on Scene I (4 individuals, one generation, no DP, no
+    refinement): without the roadmap the plan collides; with it, the probe roadmap is built
+    first with every edge tried, the full one after it with a finite bound, and the plan is
+    collision-free by shapely with its tips on their points."""
+    from conftest import SMALL
+
+    from jaxbump import solve
+    from jaxbump.search import solver
+
+    scene = load_scene(CONFIGS / "scene1.toml")
+    tiny = dict(population=4, generations=1, runs=1, cluster_seed=0, refine_pool=0)
+    tiny |= {k: SMALL[k] for k in ("roadmap", "roadmap_vias")}
+    alone = solve(scene, seed=0, **{**tiny, "roadmap": 0}).result.to_dict()
+    assert not alone["collision_free"]
+    uppers = []
+    plans_of = solver.discrete.discrete_plans
+
+    def spy(key, scene, problem, rs, upper=np.inf):
+        uppers.append(upper)
+        return plans_of(key, scene, problem, rs, upper)
+
+    monkeypatch.setattr(solver.discrete, "discrete_plans", spy)
+    doc = solve(scene, seed=0, **tiny).result.to_dict()
+    assert len(uppers) == 2 and uppers[0] == np.inf and np.isfinite(uppers[1])
+    assert doc["collision_free"] and not collides(scene, doc, max_step=5e-4)
+    tips = arm_points(scene, np.asarray(doc["task_configs"], float))[:, -1]
+    assert np.abs(tips - scene.tasks[np.asarray(doc["tour"]) - 1]).max() < 1e-3 * scene.size

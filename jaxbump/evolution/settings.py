@@ -191,6 +191,7 @@ PRESETS = {
         "euclidean_start": False,
         "cluster_seed": 0,
         "refine_pool": 0,
+        "roadmap": 0,
     },
     "default": {
         # 300 against 500 generations a run, seeds 0-9: Scene III
@@ -215,6 +216,7 @@ PRESETS = {
         "euclidean_start": False,
         "cluster_seed": 128,
         "refine_pool": 16,
+        "roadmap": 64,
     },
 }
 

@@ -41,6 +41,7 @@ class RoadmapSettings(NamedTuple):
     enumerate_tours: int  # every tour when (M - 1)!/2 is at most this, else the GA over tours
     tours: tours_lib.TourSearch
     plans: int  # distinct tours whose best cycles become candidates
+    edges: int  # the most edges certified, those of the fastest bounds (0: no limit)
 
 
 def settings_of(s) -> RoadmapSettings:
@@ -61,6 +62,7 @@ def settings_of(s) -> RoadmapSettings:
             elite=min(s.elitism, s.roadmap_tour_population - 1),
         ),
         plans=s.roadmap_plans,
+        edges=s.roadmap_edges,
     )
 
 
@@ -77,8 +79,8 @@ class DiscretePlans(NamedTuple):
 
 def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, upper=np.inf):
     """(Roadmap, Obstacles): task candidates, vias and their certified edges; with a finite
-    `upper` (s, a plan known free), only the edges that may be in a faster cycle
-    (`roadmap.edge_table`)."""
+    `upper` (s, a plan known free), only the edges that may be in a faster cycle, and of those
+    at most `rs.edges`, the fastest bounds first (`roadmap.edge_table`)."""
     obs = roadmap_lib.obstacles_of(scene)
     key_c, key_v = jax.random.split(key)
     cands, _ = _candidates_jit(key_c, problem, obs, rs.candidates, rs.oversample)
@@ -88,7 +90,7 @@ def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, uppe
     # a task with fewer free IK solutions than K repeats one: still a usable node
     ok = jnp.concatenate([jnp.ones(m * k, bool), ok_v])
     pairs = roadmap_lib.edge_pairs(nodes.shape[0], m * k, k)
-    time_table = roadmap_lib.edge_table(
+    time_table, below = roadmap_lib.edge_table(
         problem,
         obs,
         nodes,
@@ -100,8 +102,9 @@ def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, uppe
         k=k,
         r=scene.intermediate,
         upper=upper,
+        budget=rs.edges,
     )
-    return roadmap_lib.Roadmap(nodes, time_table), obs
+    return roadmap_lib.Roadmap(nodes, time_table, below), obs
 
 
 _candidates_jit = jax.jit(roadmap_lib.task_candidates, static_argnums=(3, 4))

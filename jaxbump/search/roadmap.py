@@ -77,10 +77,13 @@ class Roadmap(NamedTuple):
     nodes: (M K + V, n) rad: the K candidates of task id 0, of task id 1, ..., then the V vias.
     time:  (M K + V, M K + V) s, the eq. 6 time of every certified edge, inf where the edge is
            not certified (and on the diagonal).
+    below: s, the roadmap holds every cycle of its nodes faster than this, at most r vias a
+           leg (inf: every cycle; `edge_table`'s bound).
     """
 
     nodes: jax.Array
     time: jax.Array
+    below: float = float("inf")
 
 
 def obstacles_of(scene: Scene) -> Obstacles:
@@ -380,32 +383,44 @@ def edge_table(
     k: int,
     r: int,
     upper: float = np.inf,
+    budget: int = 0,
 ):
-    """(N, N) s: the eq. 6 time of every certified edge among `pairs` (E, 2) of usable nodes
-    (N, n; `ok`), both ways, inf elsewhere. Each pose count of `samples` (increasing) is tried
-    on the edges still undecided, as `certified_times` does; with a finite `upper` (the time
-    of a plan known free) only those whose `cycle_bounds` is below it, the bounds taken again
-    before every pose count. An edge left undecided is absent."""
+    """((N, N) s, below s): the eq. 6 time of every certified edge among `pairs` (E, 2) of
+    usable nodes (N, n; `ok`), both ways, inf elsewhere, and the time below which the table
+    holds every cycle (`upper`, or lower with a `budget`). Each pose count of `samples`
+    (increasing) is tried on the edges still undecided, as `certified_times` does; with a
+    finite `upper` (the time of a plan known free) only those whose `cycle_bounds` is below
+    it, the bounds taken again before every pose count. An edge left undecided is absent.
+
+    `budget` > 0: at most that many edges are tried. When more are below `upper`, `upper`
+    becomes the smallest bound of those left out, so the table still holds exactly the cycles
+    faster than it: the best-first part of the roadmap, whatever the scene."""
     pairs = np.asarray(pairs)
     pairs = pairs[np.asarray(ok)[pairs].all(axis=1)]
     nodes_np = np.asarray(nodes, np.float32)
     a, b = nodes_np[pairs[:, 0]], nodes_np[pairs[:, 1]]
     n = nodes.shape[0]
     w = np.full((n, n), np.inf)
-    if np.isfinite(upper) and len(pairs):
+    bounded = np.isfinite(upper) or 0 < budget < len(pairs)
+    if bounded:
         lower = np.asarray(move_time(problem, jnp.asarray(a), jnp.asarray(b)), np.float64)
         w[pairs[:, 0], pairs[:, 1]] = w[pairs[:, 1], pairs[:, 0]] = lower
     times = np.full(len(pairs), np.inf, np.float32)
     todo = np.arange(len(pairs))
     for count in samples:
-        if np.isfinite(upper) and len(todo):
+        if bounded and len(todo):
             bound = np.asarray(_cycle_bounds_jit(w, num_tasks, k, r))[
                 pairs[todo, 0], pairs[todo, 1]
             ]
             keep = bound < upper * (1 + BOUND_ROUNDING)
+            if 0 < budget < keep.sum():
+                upper = float(np.partition(bound[keep], budget)[budget]) / (1 + BOUND_ROUNDING)
+                keep = bound < upper * (1 + BOUND_ROUNDING)
             gone = todo[~keep]
             w[pairs[gone, 0], pairs[gone, 1]] = w[pairs[gone, 1], pairs[gone, 0]] = np.inf
             todo = todo[keep]
+            budget = 0  # the first pose count decides which edges are tried at all
+            bounded = np.isfinite(upper)
         if not len(todo):
             break
         t, blocked = certify_once(problem, obs, a[todo], b[todo], count, block)
@@ -416,4 +431,4 @@ def edge_table(
     table = np.full((n, n), np.inf, np.float32)
     table[pairs[:, 0], pairs[:, 1]] = times
     table[pairs[:, 1], pairs[:, 0]] = times
-    return jnp.asarray(table)
+    return jnp.asarray(table), float(upper)

@@ -252,15 +252,37 @@ def _roadmap_plans(key, j: runs_lib.Job, pool):
     refined apart, since the pool's refinement ranks by the surface's violation, which a
     certified plan close to an obstacle's bump can still show. An empty stack when the roadmap
     holds no cycle. The roadmap certifies only the edges of cycles up to [ga] roadmap_slack
-    slower than the plan the pool holds now (`known_free_time`; all of them when the pool
-    holds none that is free and on its points)."""
+    slower than the plan the pool holds now (`known_free_time`). When the pool holds none that
+    is free and on its points, a probe roadmap ([ga] roadmap_probe candidates a task,
+    roadmap_probe_vias vias, every edge certified) comes first: its plans join, and the bound
+    is the plan the pool holds then; the full roadmap unpruned costs minutes on such scenes."""
     s, problem, config = j.settings, j.problem, j.config
-    upper = (1 + s.roadmap_slack) * known_free_time(j.scene, problem, config, pool)
-    found = discrete.discrete_plans(key, j.scene, problem, discrete.settings_of(s), upper)
+    rs = discrete.settings_of(s)
+    free = known_free_time(j.scene, problem, config, pool)
+    found = []
+    if not np.isfinite(free) and s.roadmap_probe:
+        probe = rs._replace(
+            candidates=min(s.roadmap_probe, rs.candidates), vias=min(s.roadmap_probe_vias, rs.vias)
+        )
+        found.append(_certified_plans(jax.random.fold_in(key, 1), j, probe, np.inf))
+        free = known_free_time(j.scene, problem, config, cand.joined(pool, *found[0]))
+    found.insert(0, _certified_plans(key, j, rs, (1 + s.roadmap_slack) * free))
+    certified = [c for c, _ in found]
+    count = sum(c.tour.shape[0] for c in certified)
+    return cand.joined(*certified, *(r for _, r in found)), count
+
+
+def _certified_plans(key, j: runs_lib.Job, rs: discrete.RoadmapSettings, upper: float):
+    """(certified, refined): one roadmap's certified plans in the solve's encoding, and their
+    gradient refinements when the solve refines (refine_pool > 0; else an empty stack)."""
+    s, problem, config = j.settings, j.problem, j.config
+    found = discrete.discrete_plans(key, j.scene, problem, rs, upper)
     plans = discrete.in_encoding(problem, found.plans, config.encoding)
-    if s.refine_pool and found.times.size:
-        plans = cand.refine_pool(problem, config, plans, found.times.size, cand.refinement_of(s))
-    return plans, int(found.times.size)
+    k = found.times.size
+    if not (s.refine_pool and k):
+        return plans, cand.rows(plans, np.zeros(0, int))
+    refined = cand.refine_pool(problem, config, plans, k, cand.refinement_of(s))
+    return plans, cand.rows(refined, slice(k, None))
 
 
 def _retry(key, j: runs_lib.Job, pool):

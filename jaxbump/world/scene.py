@@ -249,8 +249,8 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "retry_motion_factor": (integer(0, 64), 2),
         "retry_motion_samples": (integer(1, 1024), 64),
         # The configuration roadmap (jaxbump.search.discrete): its plans join the candidates.
-        "roadmap": (integer(0, 1024), 0),
-        "roadmap_vias": (integer(0, 100_000), 800),
+        "roadmap": (integer(0, 1024), None),  # the preset's
+        "roadmap_vias": (integer(0, 100_000), 1600),
         "roadmap_oversample": (integer(1, 64), 8),
         "roadmap_via_sigma": (number(0.0, 10.0), 0.3),
         "roadmap_edge_samples": (integer(8, 4096), 64),
@@ -260,6 +260,9 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "roadmap_tour_inversion": (number(0.0, 1.0), 0.3),
         "roadmap_plans": (integer(1, 1024), 8),
         "roadmap_slack": (number(0.0, 100.0), 0.1),
+        "roadmap_edges": (integer(0, 100_000_000), 50_000),
+        "roadmap_probe": (integer(0, 1024), 16),
+        "roadmap_probe_vias": (integer(0, 100_000), 200),
         # The layered descent (jaxbump.search.layered): the exact DP over configurations for
         # the fastest tours of the pool, iterated around them; its plans join the candidates.
         "descent": (integer(0, 1024), 0),
