@@ -392,9 +392,10 @@ def edge_table(
     finite `upper` (the time of a plan known free) only those whose `cycle_bounds` is below
     it, the bounds taken again before every pose count. An edge left undecided is absent.
 
-    `budget` > 0: at most that many edges are tried. When more are below `upper`, `upper`
-    becomes the smallest bound of those left out, so the table still holds exactly the cycles
-    faster than it: the best-first part of the roadmap, whatever the scene."""
+    `budget` > 0: at most that many edges are tried with more than the first pose count (which
+    blocks most of those that are not free, cheaply). When more survive it below `upper`,
+    `upper` becomes the smallest bound of those left out, so the table still holds exactly the
+    cycles faster than it: the best-first part of the roadmap, whatever the scene."""
     pairs = np.asarray(pairs)
     pairs = pairs[np.asarray(ok)[pairs].all(axis=1)]
     nodes_np = np.asarray(nodes, np.float32)
@@ -407,20 +408,19 @@ def edge_table(
         w[pairs[:, 0], pairs[:, 1]] = w[pairs[:, 1], pairs[:, 0]] = lower
     times = np.full(len(pairs), np.inf, np.float32)
     todo = np.arange(len(pairs))
-    for count in samples:
-        if bounded and len(todo):
+    for stage, count in enumerate(samples):
+        capped = stage > 0 and 0 < budget < len(todo)
+        if (np.isfinite(upper) or capped) and len(todo):
             bound = np.asarray(_cycle_bounds_jit(w, num_tasks, k, r))[
                 pairs[todo, 0], pairs[todo, 1]
             ]
             keep = bound < upper * (1 + BOUND_ROUNDING)
-            if 0 < budget < keep.sum():
+            if capped and budget < keep.sum():
                 upper = float(np.partition(bound[keep], budget)[budget]) / (1 + BOUND_ROUNDING)
                 keep = bound < upper * (1 + BOUND_ROUNDING)
             gone = todo[~keep]
             w[pairs[gone, 0], pairs[gone, 1]] = w[pairs[gone, 1], pairs[gone, 0]] = np.inf
             todo = todo[keep]
-            budget = 0  # the first pose count decides which edges are tried at all
-            bounded = np.isfinite(upper)
         if not len(todo):
             break
         t, blocked = certify_once(problem, obs, a[todo], b[todo], count, block)
