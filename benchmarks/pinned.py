@@ -15,8 +15,7 @@ still run); without it, the scenes' own defaults (`jaxbump solve`), about 1-2 mi
 tests/data/pinned_small.json holds the --small documents of seeds 0-2 (tests/test_pinned.py
 holds the suite's solves to tolerances of them on any machine; this script compares every bit,
 in the environment they were pinned in); benchmarks/pinned_default.json holds the default
-settings' documents, seeds 0-2, of a default without the configuration roadmap (to be
-rewritten with --write): `python benchmarks/pinned.py --check
+settings' documents, seeds 0-2: `python benchmarks/pinned.py --check
 benchmarks/pinned_default.json` takes about 10-15 min on 2 cores.
 """
 
