@@ -41,7 +41,7 @@ class RoadmapSettings(NamedTuple):
     enumerate_tours: int  # every tour when (M - 1)!/2 is at most this, else the GA over tours
     tours: tours_lib.TourSearch
     plans: int  # distinct tours whose best cycles become candidates
-    edges: int  # the most edges certified, those of the fastest bounds (0: no limit)
+    edges: int  # the most edges tried past the first pose count, fastest bounds first (0: all)
 
 
 def settings_of(s) -> RoadmapSettings:
@@ -79,8 +79,8 @@ class DiscretePlans(NamedTuple):
 
 def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, upper=np.inf):
     """(Roadmap, Obstacles): task candidates, vias and their certified edges; with a finite
-    `upper` (s, a plan known free), only the edges that may be in a faster cycle, and of those
-    at most `rs.edges`, the fastest bounds first (`roadmap.edge_table`)."""
+    `upper` (s, a plan known free), only the edges that may be in a faster cycle; at most `rs.edges`
+    of them go past the first pose count, the fastest bounds first (`roadmap.edge_table`)."""
     obs = roadmap_lib.obstacles_of(scene)
     key_c, key_v = jax.random.split(key)
     cands, _ = _candidates_jit(key_c, problem, obs, rs.candidates, rs.oversample)
