@@ -134,7 +134,7 @@ def test_bench_json(configs, capsys):
     """`jaxbump bench --json`: its documented fields, on the last line, with sane values (the
     figures themselves are benchmark output, never checked against a speed). A population of
     16 and blocks of 25 generations: the compiled init and chunk of the pinned test's solve."""
-    small = ["--population", "16", "--generations", "25", "--repeats", "1"]
+    small = ["--population", "16", "--generations", "25", "--repeats", "1", "--dp-k", "8"]
     code = main(["bench", str(configs / "scene1.toml"), *small, "--json"])
     assert code == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
@@ -149,6 +149,10 @@ def test_bench_json(configs, capsys):
         "numpy_evaluations_per_s",
         "native_evaluations_per_s",  # numba is in the test extra
         "speedup_vs_native",
+        "dp_tours_per_s",  # the cycle DP decoder and its numba peer
+        "native_dp_tours_per_s",
+        "dp_speedup_vs_native",
+        "dp_minplus_per_s",
     ):
         assert field in figures, field
         assert figures[field] > 0, field
@@ -159,7 +163,9 @@ def test_bench_json(configs, capsys):
         abs(figures["individuals_per_s"] - 16 * figures["generations_per_s"])
         < 1e-6 * (figures["individuals_per_s"])
     )
+    assert figures["dp_k"] == 8 and figures["dp_tasks"] == 3  # scene 1's task points
     assert main(["bench", str(configs / "scene1.toml"), "--repeats", "0"]) == 2
+    assert main(["bench", str(configs / "scene1.toml"), "--dp-k", "-1"]) == 2
 
 
 def test_plot_writes_every_picture(configs, tmp_path, capsys):

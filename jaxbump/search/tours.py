@@ -42,19 +42,32 @@ def blocks(leg_time, tour, k: int) -> jax.Array:
 
 
 def cycle_time(leg_time, tour, k: int) -> jax.Array:
-    """() s: the least cycle time of a tour over every choice of candidates (the cycle DP)."""
-    b = blocks(leg_time, tour, k)
+    """() s: the least cycle time of a tour (M >= 2) over every choice of candidates (the cycle
+    DP): the min-plus product of the leg blocks, every start at once. Each block is gathered
+    inside the scan, where it is used, rather than all M up front (1.4x at K = 64: the blocks
+    of a batch of tours stay in cache). The last block closes the cycle, and only the
+    diagonal of that product counts: min_l acc[i, l] + blk[l, i], O(K^2) instead of O(K^3)."""
+    lt = leg_time.reshape(leg_time.shape[0] // k, k, leg_time.shape[1] // k, k)
+    after = jnp.roll(tour, -1)
 
-    def step(acc, blk):
+    def step(acc, i):
+        blk = lt[tour[i], :, after[i], :]
         return jnp.min(acc[:, :, None] + blk[None, :, :], axis=1), None
 
-    acc, _ = jax.lax.scan(step, b[0], b[1:])
-    return jnp.min(jnp.diagonal(acc))
+    first = lt[tour[0], :, after[0], :]
+    acc, _ = jax.lax.scan(step, first, jnp.arange(1, tour.shape[0] - 1))
+    return jnp.min(acc + lt[tour[-1], :, after[-1], :].T)
+
+
+# Tours decoded per vmapped batch (lax.map over batches): at M = 7, K = 64 a batch of 16
+# keeps its accumulators (16 K x K) in cache, 1.5x the throughput of one vmap over 4,096
+# tours on this project's 2-core reference machine (benchmarks/performance.py, dp_* figures).
+DP_BATCH = 16
 
 
 def cycle_times(leg_time, tours, k: int) -> jax.Array:
-    """(P,) cycle_time of each tour (P, M)."""
-    return jax.vmap(lambda t: cycle_time(leg_time, t, k))(tours)
+    """(P,) cycle_time of each tour (P, M), in lax.map batches of DP_BATCH tours."""
+    return jax.lax.map(lambda t: cycle_time(leg_time, t, k), tours, batch_size=DP_BATCH)
 
 
 def choice(leg_time, tour, k: int) -> tuple[float, np.ndarray]:

@@ -5,8 +5,10 @@ generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk`),
 repeats, and the two peers on the same chromosomes in the same process: the NumPy peer
 (jaxbump/tools/numpy_peer.py) and, when numba is installed (extra `bench`), the native peer
 (jaxbump/tools/native_peer.py, a hand-written prange loop); the JSON says why a peer was not run
-(`numpy_peer`, `native_peer`). A benchmark, not a test: the figures
-depend on the machine and its load.
+(`numpy_peer`, `native_peer`). It then times the second hot path, the cycle DP that decodes a
+population of tours on the leg table (jaxbump.search.tours.cycle_times, `dp_*`), against its
+numba peer (native_peer.cycle_times) on the same tours and table. A benchmark, not a test: the
+figures depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from jaxbump.evolution import evaluation, ga
 from jaxbump.evolution import settings as settings_lib
+from jaxbump.search import tours as tours_lib
 from jaxbump.tools import cache
 from jaxbump.world.problem import make_problem
 from jaxbump.world.scene import Scene
@@ -83,6 +86,7 @@ def bench(
     seed: int = 0,
     devices: int = 1,
     islands: int | None = None,
+    dp_k: int = 64,
 ) -> dict:
     """Measure; returns the figures as a dict (the keys `jaxbump bench --json` prints).
     `devices`: the population sharded over this many devices (ga.GAConfig.devices).
@@ -146,6 +150,8 @@ def bench(
     }
     chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
     out.update(_peers(scene, s, chroms, repeats, numpy_peer, native_peer, out))
+    if dp_k > 0:
+        out.update(dp_figures(scene.num_tasks, dp_k, population, repeats, native_peer, seed))
     out["peak_rss_mb"] = peak_rss_mb()
     return out
 
@@ -185,6 +191,41 @@ def _peers(scene, s, chroms, repeats, numpy_peer, native_peer, out) -> dict:
         got["native_evaluations_per_s"] = population / native_s
         got["speedup_vs_native"] = out["evaluations_per_s"] / got["native_evaluations_per_s"]
         got["native_threads"] = native_module.numba.get_num_threads()
+    return got
+
+
+def dp_figures(
+    m: int, k: int, tours: int, repeats: int, native: bool = True, seed: int = 0
+) -> dict:
+    """The cycle DP decoder's figures (the `dp_*` keys of `bench`): `tours` random tours of M
+    task points (task 0 first) on a random (M K, M K) leg table with a quarter of its legs
+    blocked (inf). The DP's work does not depend on the values: M - 2 min-plus products of
+    K x K blocks and the last one's diagonal, `dp_minplus_per_s` of them (add-and-min pairs)
+    a second."""
+    rng = np.random.default_rng(seed)
+    leg_time = rng.uniform(0.1, 2.0, (m * k, m * k)).astype(np.float32)
+    leg_time[rng.uniform(size=leg_time.shape) < 0.25] = np.inf
+    order = np.argsort(rng.uniform(size=(tours, m - 1)), axis=1) + 1
+    tour = np.concatenate([np.zeros((tours, 1), np.int64), order], axis=1).astype(np.int32)
+    table, tour_j = jnp.asarray(leg_time), jnp.asarray(tour)
+    start = time.perf_counter()
+    decode = jax.jit(tours_lib.cycle_times, static_argnums=2).lower(table, tour_j, k).compile()
+    got = {"dp_k": k, "dp_tasks": m, "dp_compile_s": time.perf_counter() - start}
+    jax.block_until_ready(decode(table, tour_j))  # warm
+    dp_s = median_time(lambda: jax.block_until_ready(decode(table, tour_j)), repeats)
+    pairs = ((m - 2) * k**3 + k**2) * tours
+    got.update(
+        dp_tours_per_s=tours / dp_s,
+        dp_minplus_per_s=pairs / dp_s,
+        native_dp_tours_per_s=None,
+        dp_speedup_vs_native=None,
+    )
+    native_module = load_peer("native_peer") if native else None
+    if native_module is not None:
+        native_module.cycle_times(leg_time, tour[:2], k)  # compile
+        native_s = median_time(lambda: native_module.cycle_times(leg_time, tour, k), repeats)
+        got["native_dp_tours_per_s"] = tours / native_s
+        got["dp_speedup_vs_native"] = got["dp_tours_per_s"] / got["native_dp_tours_per_s"]
     return got
 
 

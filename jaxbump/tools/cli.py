@@ -366,6 +366,7 @@ def _bench(args) -> int:
         native_peer=not args.no_native,
         devices=args.devices,
         islands=args.islands,
+        dp_k=args.dp_k,
     )
     f = figures
     print(
@@ -394,6 +395,15 @@ def _bench(args) -> int:
         )
     else:
         print(f"  native peer      {f['native_peer']}")
+    if "dp_tours_per_s" in f:
+        native_dp = f["native_dp_tours_per_s"]
+        versus = "" if native_dp is None else (
+            f"; numba peer {native_dp:,.0f} tours/s, jax {f['dp_speedup_vs_native']:.2f}x"
+        )
+        print(
+            f"  cycle DP         {f['dp_tours_per_s']:,.0f} tours/s at M = {f['dp_tasks']}, "
+            f"K = {f['dp_k']} ({f['dp_minplus_per_s'] / 1e9:.2f} G min-plus/s{versus})"
+        )
     print(f"  compilation cache {f['compilation_cache'] or 'off'}")
     print(f"  peak RSS         {f['peak_rss_mb']:.0f} MiB; medians of {f['repeats']} repeats")
     if args.json:
@@ -565,7 +575,13 @@ def _add_bench(sub) -> None:
     p.add_argument("--intermediate", type=int, help="override the scene's r")
     p.add_argument("--link-samples", type=int, help="override the scene's link samples")
     p.add_argument("--no-numpy", action="store_true", help="skip the NumPy peer")
-    p.add_argument("--no-native", action="store_true", help="skip the numba peer")
+    p.add_argument("--no-native", action="store_true", help="skip the numba peers")
+    p.add_argument(
+        "--dp-k",
+        type=int,
+        default=64,
+        help="candidates a task point for the cycle DP's figures (default 64; 0 skips them)",
+    )
     _add_parallel_options(p)
     p.add_argument("--json", action="store_true", help="also print one JSON object, last line")
     p.set_defaults(func=_bench)
@@ -615,7 +631,7 @@ def main(argv=None) -> int:
         cache.disable()
     minimum = {"population": 2, "generations": 1, "repeats": 1, "intermediate": 0}
     minimum.update({"checkpoint_every": 1, "devices": 1, "islands": 1, "batch": 0})
-    minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2})
+    minimum.update({"link_samples": 1, "motion_samples": 0, "fps": 1, "frames": 2, "dp_k": 0})
     for name, least in minimum.items():
         value = getattr(args, name, None)
         if value is not None and value < least:

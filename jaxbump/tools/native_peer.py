@@ -1,7 +1,9 @@
 """The search objective as a hand-written native loop: numba, one chromosome per iteration,
 `prange` over the population, `fastmath`, float32. It is the peer `jaxbump bench` measures the
 compiled JAX batch against (`native_evaluations_per_s`, `speedup_vs_native`), and the tests
-check that it equals the JAX search energy (tests/test_native_peer.py).
+check that it equals the JAX search energy (tests/test_native_peer.py). `cycle_times` is the
+same kind of peer for the second hot path, the cycle DP over the leg table
+(jaxbump.search.tours.cycle_times).
 
 Same chromosome (tour, task, inter; "paper" or "keyed" encoding, chromosome.py) and the same
 terms as jaxbump/tools/numpy_peer.py: eqs. 5-9, plus the Flat of `motion_samples`
@@ -195,6 +197,50 @@ def search_energies(
         energy = weights[0] * tc + weights[1] * flat + weights[2] * d
         value = energy + (w_flat - weights[1]) * flat + w_flat * motion
         out[i] = np.inf if np.isnan(value) else value
+    return out
+
+
+@numba.njit(parallel=True, fastmath=True)
+def _cycle_times(leg_time, tours, k, out):
+    n_tours, m = tours.shape
+    for p in numba.prange(n_tours):
+        acc = np.empty((k, k), _F)
+        new = np.empty((k, k), _F)
+        first = tours[p, 0]
+        second = tours[p, 1]
+        for i in range(k):
+            for j in range(k):
+                acc[i, j] = leg_time[first * k + i, second * k + j]
+        for s in range(1, m - 1):
+            u = tours[p, s]
+            v = tours[p, s + 1]
+            for i in range(k):
+                for j in range(k):
+                    new[i, j] = np.inf
+                for l in range(k):
+                    a = acc[i, l]
+                    row = leg_time[u * k + l, v * k : v * k + k]  # contiguous: vectorised
+                    for j in range(k):
+                        new[i, j] = min(new[i, j], a + row[j])
+            acc, new = new, acc
+        last = tours[p, m - 1]
+        best = _F(np.inf)
+        for i in range(k):  # back to the start: only the diagonal of the last product
+            for l in range(k):
+                best = min(best, acc[i, l] + leg_time[last * k + l, first * k + i])
+        out[p] = best
+
+
+def cycle_times(leg_time, tours, k: int) -> np.ndarray:
+    """(P,) float32: the cycle DP of jaxbump.search.tours.cycle_times (every start at once, the
+    min-plus products of the tour's leg blocks, the last one's diagonal only), one tour per
+    `prange` iteration, the i-l-j loop order that keeps the innermost loop on contiguous rows.
+    `jaxbump bench` times the JAX decoder against it (`native_dp_tours_per_s`)."""
+    tours = np.ascontiguousarray(tours, np.int32)
+    if tours.ndim != 2 or tours.shape[1] < 2:
+        raise ValueError(f"tours must be (P, M) with M >= 2, got shape {tours.shape}")
+    out = np.empty(tours.shape[0], _F)
+    _cycle_times(np.ascontiguousarray(leg_time, _F), tours, int(k), out)
     return out
 
 
