@@ -397,8 +397,10 @@ def _bench(args) -> int:
         print(f"  native peer      {f['native_peer']}")
     if "dp_tours_per_s" in f:
         native_dp = f["native_dp_tours_per_s"]
-        versus = "" if native_dp is None else (
-            f"; numba peer {native_dp:,.0f} tours/s, jax {f['dp_speedup_vs_native']:.2f}x"
+        versus = (
+            ""
+            if native_dp is None
+            else (f"; numba peer {native_dp:,.0f} tours/s, jax {f['dp_speedup_vs_native']:.2f}x")
         )
         print(
             f"  cycle DP         {f['dp_tours_per_s']:,.0f} tours/s at M = {f['dp_tasks']}, "
