@@ -5,7 +5,7 @@
 
 Runs, in a child process of its own (so that the peak resident set is that run's alone): the
 compiled init of a population, then `--generations` generations as one compiled chunk
-(`ga.run_chunk_donated`, the chunk a solve runs: selection, crossover, mutation, IK repair,
+(`ga.run_chunk`, the chunk a solve runs: selection, crossover, mutation, IK repair,
 evaluation, elitism), with the default preset at Scene III's size (r = 3, 8 samples a link,
 `--motion-samples 0`: the figures of jaxbump bench). It prints one JSON line: the child's peak
 RSS (ru_maxrss), XLA's estimate of what the larger of the two programs needs
@@ -46,7 +46,7 @@ def child(scene_path: str, population: int, generations: int, motion_samples: in
     state = jax.block_until_ready(ga.init_jit(jax.random.key(0), problem, config))
     init_s = time.perf_counter() - start
     start = time.perf_counter()
-    state, metrics = ga.run_chunk_donated(
+    state, metrics = ga.run_chunk(
         state, problem, params, never, never, config=config, length=generations
     )
     jax.block_until_ready(state)

@@ -29,12 +29,9 @@ def _setup(scene, **kw):
 
 def _generations(state, problem, params, config, count):
     """`count` generations from `state` in the solve's compiled chunk (25 long, the steps
-    after `count` no-ops; it donates its state, so it is given a copy and `state` stays)."""
+    after `count` no-ops)."""
     until = state.generation + count
-    copy = jax.tree_util.tree_map(jnp.copy, state)
-    return ga.run_chunk_donated(
-        copy, problem, params, until, jnp.int32(1000), config=config, length=25
-    )
+    return ga.run_chunk(state, problem, params, until, jnp.int32(1000), config=config, length=25)
 
 
 # The paper's GA (preset "paper"'s operators) on conftest.SMALL's shapes: one init and chunk of
@@ -274,19 +271,3 @@ def test_a_population_too_large_fails_at_once(configs, monkeypatch, capsys, tmp_
     problem, config, _ = _setup(load_scene(configs / "scene1.toml"))
     need = memory.memory_needed(problem, config, 25)
     assert 0.9 * 2**14 < need
-
-
-# after test_one_compilation_per_chunk_shape, which counts run_chunk(length=3) compilations
-def test_the_donating_chunk_takes_the_state_and_run_chunk_leaves_it(scene1):
-    problem, config, params = _setup(scene1)
-    state = ga.init_jit(jax.random.key(0), problem, config)
-    args = (problem, params, jnp.int32(100), jnp.int32(100))
-    kept, _ = ga.run_chunk(state, *args, config=config, length=3)
-    assert np.isfinite(np.asarray(state.energy)).any()  # still readable
-    given, _ = ga.run_chunk_donated(state, *args, config=config, length=3)
-    assert state.population.task.is_deleted() and not given.population.task.is_deleted()
-    np.testing.assert_array_equal(np.asarray(given.population.task), kept.population.task)
-    # ga.run never donates its caller's state: a resumed run leaves the state it was given
-    again = ga.init_jit(jax.random.key(0), problem, config)
-    ga.run(None, problem, params, config, generations=3, stall_generations=100, state=again)
-    assert not again.population.task.is_deleted()

@@ -284,14 +284,6 @@ run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termina
 
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
 
-# The program `run` calls: `run_chunk` with the state donated, so that the chunk writes the new
-# population into the old one's buffers and a run holds one population, not two (a state is
-# about 0.5 GB at population 10^6 on Scene III's size). The state passed in is deleted by the
-# call; `run_chunk` leaves it to the caller.
-run_chunk_donated = jax.jit(
-    chunk_generations, static_argnames=("config", "length"), donate_argnames=("state",)
-)
-
 
 _init_program = jax.jit(init, static_argnames=("config",))
 
@@ -370,12 +362,10 @@ def run(
     """
     if state is None:
         state = init_jit(key, problem, config, seeds, start_tour)
-    else:  # the caller's state stays valid: the chunks donate a copy of it
-        state = jax.tree_util.tree_map(jnp.copy, state)
     max_gen, max_stall = jnp.int32(generations), jnp.int32(stall_generations)
 
     def advance(state):
-        state, metrics = run_chunk_donated(
+        state, metrics = run_chunk(
             state, problem, params, max_gen, max_stall, config=config, length=chunk
         )
         return state, jax.tree_util.tree_map(np.asarray, metrics)

@@ -30,7 +30,7 @@ def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=Non
             state,
             init.output_shardings,
         )
-    chunk_program = ga.run_chunk_donated.lower(
+    chunk_program = ga.run_chunk.lower(
         state, problem, make_params(), jnp.int32(1), jnp.int32(1), config=config, length=chunk
     ).compile()
     stats = []

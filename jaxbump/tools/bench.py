@@ -1,15 +1,14 @@
 """`jaxbump bench`: throughput of the compiled objective and of whole generations.
 
 Compiles once (timed), then times the search objective alone on a population and whole GA
-generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk_donated`, the
-chunk a solve runs), medians over repeats, and the two peers on the same chromosomes in the same
-process: the NumPy peer (jaxbump/tools/numpy_peer.py) and, when numba is installed (extra
-`bench`), the native peer (jaxbump/tools/native_peer.py, a hand-written prange loop); the JSON
-says why a peer was not run (`numpy_peer`, `native_peer`). It then times the second hot path,
-the cycle DP that decodes a population of tours on the leg table
-(jaxbump.search.tours.cycle_times, `dp_*`), against its numba peer (native_peer.cycle_times) on
-the same tours and table. A benchmark, not a test: the figures depend on the machine and its
-load.
+generations (selection, variation, repair, evaluation, elitism: `ga.run_chunk`), medians over
+repeats, and the two peers on the same chromosomes in the same process: the NumPy peer
+(jaxbump/tools/numpy_peer.py) and, when numba is installed (extra `bench`), the native peer
+(jaxbump/tools/native_peer.py, a hand-written prange loop); the JSON says why a peer was not run
+(`numpy_peer`, `native_peer`). It then times the second hot path, the cycle DP that decodes a
+population of tours on the leg table (jaxbump.search.tours.cycle_times, `dp_*`), against its
+numba peer (native_peer.cycle_times) on the same tours and table. A benchmark, not a test: the
+figures depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -63,7 +62,7 @@ def _compiled(key, problem, params, config, generations: int):
     never = jnp.int32(2**30)
     shape = ga.init_shapes(problem, config)
     init = ga.lower_init(key, problem, config).compile()
-    chunk = ga.run_chunk_donated.lower(
+    chunk = ga.run_chunk.lower(
         shape, problem, params, never, never, config=config, length=generations
     ).compile()
     evaluate = (
@@ -116,7 +115,7 @@ def bench(
     eval_s = median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)
 
     chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
-    holder = {"state": state}  # donated by the first chunk
+    holder = {"state": state}
 
     def generation_block():
         holder["state"], _ = chunk(holder["state"], problem, params, never, never)
