@@ -56,6 +56,23 @@ def run_bench(extra=(), env=None) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def interleaved(path: Path, pairs: int) -> dict:
+    """`pairs` rounds of the JAX objective (a bench process of its own, medians of 3) right
+    after the hand-written numba loop: the host's speed drifts by up to 2x over minutes here
+    (shared cores), so the ratio is taken within each round, and its median reported."""
+    ratios, jax_rates, limits = [], [], []
+    for _ in range(pairs):
+        limits.append(run_native_limit(path))
+        jax_rates.append(run_bench(QUICK[:-1] + ["3"])["evaluations_per_s"])
+        ratios.append(jax_rates[-1] / limits[-1])
+    return {
+        "interleaved_ratio_median": statistics.median(ratios),
+        "interleaved_ratios": ratios,
+        "interleaved_jax_evaluations_per_s": jax_rates,
+        "interleaved_native_limit_evaluations_per_s": limits,
+    }
+
+
 def compile_seconds(pairs: int = 3) -> dict:
     """Medians over `pairs` of (cold, warm) compilations of bench's three programs: each pair a
     fresh, empty compilation cache, one process that fills it and one that reads it."""
@@ -106,6 +123,15 @@ def table(b: dict, limit: float | None) -> str:
             f"| hand-written numba loop (native_limit.py) | {rate(limit)} | "
             f"{b['evaluations_per_s'] / limit:.2f}x |"
         )
+    if b.get("interleaved_ratios"):
+        ratios = ", ".join(f"{x:.2f}x" for x in b["interleaved_ratios"])
+        rows += [
+            "",
+            f"The JAX objective against the hand-written loop in {len(b['interleaved_ratios'])} "
+            f"rounds, each the loop then a JAX process right after it: median "
+            f"**{b['interleaved_ratio_median']:.2f}x** (rounds {ratios}). The host's speed drifts "
+            "between the runs of the table above, so this median is the ratio to quote.",
+        ]
     if b.get("dp_tours_per_s"):
         rows += [
             "",
@@ -167,6 +193,12 @@ def main(argv=None) -> int:
         help="only rewrite the page from docs/performance/bench.json",
     )
     parser.add_argument(
+        "--pairs",
+        type=int,
+        default=3,
+        help="rounds of the numba loop and the JAX objective, one right after the other",
+    )
+    parser.add_argument(
         "--no-compile", action="store_true", help="skip the cold and warm compilation pairs"
     )
     args = parser.parse_args(argv)
@@ -177,6 +209,8 @@ def main(argv=None) -> int:
         b = run_bench()
         limit = run_native_limit(args.native_limit) if args.native_limit else None
         b["native_limit_evaluations_per_s"] = limit
+        if args.native_limit and args.pairs:
+            b.update(interleaved(args.native_limit, args.pairs))
         if not args.no_compile:
             b.update(compile_seconds())
         b["machine"] = f"{platform.machine()}, {os.cpu_count()} cores"
