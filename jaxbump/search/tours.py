@@ -44,9 +44,11 @@ def blocks(leg_time, tour, k: int) -> jax.Array:
 def cycle_time(leg_time, tour, k: int) -> jax.Array:
     """() s: the least cycle time of a tour (M >= 2) over every choice of candidates (the cycle
     DP): the min-plus product of the leg blocks, every start at once. Each block is gathered
-    inside the scan, where it is used, rather than all M up front (1.4x at K = 64: the blocks
-    of a batch of tours stay in cache). The last block closes the cycle, and only the
-    diagonal of that product counts: min_l acc[i, l] + blk[l, i], O(K^2) instead of O(K^3)."""
+    inside the scan, where it is used, rather than all M up front, and the last block closes
+    the cycle, where only the diagonal of the product counts: min_l acc[i, l] + blk[l, i],
+    O(K^2) instead of O(K^3). The two together: 1.6x the tours a second of the product of
+    gathered blocks at M = 7, K = 64 (3,788 against 2,365, one vmap over 4,096 tours, 2 cores),
+    with the same sums, so the same times bit for bit."""
     lt = leg_time.reshape(leg_time.shape[0] // k, k, leg_time.shape[1] // k, k)
     after = jnp.roll(tour, -1)
 
@@ -60,8 +62,8 @@ def cycle_time(leg_time, tour, k: int) -> jax.Array:
 
 
 # Tours decoded per vmapped batch (lax.map over batches): at M = 7, K = 64 a batch of 16
-# keeps its accumulators (16 K x K) in cache, 1.5x the throughput of one vmap over 4,096
-# tours on this project's 2-core reference machine (benchmarks/performance.py, dp_* figures).
+# keeps its accumulators (16 K x K floats) in cache: 1.25x one vmap over 4,096 tours (4,741
+# against 3,788 tours/s, 2 cores; 4 to 32 measured within 10% of each other at K = 64).
 DP_BATCH = 16
 
 
