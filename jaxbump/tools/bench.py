@@ -114,7 +114,6 @@ def bench(
     jax.block_until_ready(evaluate(problem, population_now))  # warm
     eval_s = median_time(lambda: jax.block_until_ready(evaluate(problem, population_now)), repeats)
 
-    chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
     holder = {"state": state}
 
     def generation_block():
@@ -149,11 +148,11 @@ def bench(
         "devices_visible": jax.device_count(),
         "platform": jax.devices()[0].platform,
     }
+    chroms = [np.asarray(x) for x in population_now]  # the peers' input, both of them
     out.update(_peers(scene, s, chroms, repeats, numpy_peer, native_peer, out))
     if dp_k > 0:
         out.update(dp_figures(scene.num_tasks, dp_k, population, repeats, native_peer, seed))
-    out["peak_rss_mb"] = peak_rss_mb()
-    return out
+    return out | {"peak_rss_mb": peak_rss_mb()}
 
 
 def _peers(scene, s, chroms, repeats, numpy_peer, native_peer, out) -> dict:
