@@ -59,7 +59,13 @@ def _run(env_extra, cache_dir=None, work="solve"):
 
 
 def _entries(path):
-    return sorted(p.name for p in path.glob("*-cache"))
+    """The XLA executables in a cache folder (not the stored programs beside them)."""
+    return sorted(p.name for p in path.glob("*-cache") if not p.name.startswith("program-"))
+
+
+def _programs(path):
+    """The stored programs (jaxbump.world.programs) in a cache folder."""
+    return sorted(p.name for p in path.glob("program-*-cache"))
 
 
 def test_two_processes_share_one_cache_and_the_second_compiles_nothing(tmp_path):
@@ -77,11 +83,12 @@ def test_two_processes_share_one_cache_and_the_second_compiles_nothing(tmp_path)
     first = _run({}, cache_dir)
     assert first["directory"] == str(cache_dir) and first["store"] == "SharedDirectoryCache"
     assert first["miss"] > 0 and len(_entries(cache_dir)) > len(small)
-    stored = _entries(cache_dir)
+    stored, programs = _entries(cache_dir), _programs(cache_dir)
+    assert programs  # the GA's init and chunk at least
     second = _run({}, cache_dir)
     assert second["miss"] == 0 and second["hit"] >= len(stored) - len(small)
     assert (second["cycle_time"], second["tour"]) == (first["cycle_time"], first["tour"])
-    assert _entries(cache_dir) == stored
+    assert _entries(cache_dir) == stored and _programs(cache_dir) == programs
 
 
 def test_cache_off_by_environment(tmp_path):

@@ -129,7 +129,7 @@ def test_seeding_puts_seeds_first(scene1):
     # init_jit pads the seeds to P rows and counts them: with or without seeds, any number of
     # them, with or without a start tour, the program compiled above; the seeds first, then the
     # unseeded population's own rows (keyed: a start tour changes the tours only)
-    before = ga._init_program._cache_size()
+    before = ga.init_program._cache_size()
     plain = ga.init_jit(jax.random.key(3), problem, config).population
     tour = jnp.arange(scene1.num_tasks, dtype=jnp.int32)[::-1]
     for k, start in ((2, tour), (4, None), (0, tour)):
@@ -142,7 +142,7 @@ def test_seeding_puts_seeds_first(scene1):
                 np.testing.assert_array_equal(np.asarray(a[k:]), np.asarray(c[k:]))
         if start is not None:
             assert np.all(np.asarray(got.population.tour[k:]) == np.asarray(tour))
-    assert ga._init_program._cache_size() == before
+    assert ga.init_program._cache_size() == before
     p = config.population
     with pytest.raises(ValueError, match=f"{p + 1} seeds for a population of {p}"):
         many = jax.tree_util.tree_map(lambda x: jnp.concatenate([x] * (p // 4 + 1))[: p + 1], seeds)

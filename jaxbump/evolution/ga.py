@@ -37,6 +37,7 @@ from jaxbump.evolution.sharding import shard
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
 from jaxbump.model.chromosome import Chromosome, take
+from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 
 
@@ -279,13 +280,13 @@ def chunk_generations(state, problem, params, max_generations, max_stall, *, con
     return jax.lax.scan(body, state, None, length=length)
 
 
-run_chunk = jax.jit(chunk_generations, static_argnames=("config", "length"))
+run_chunk = programs.jit(chunk_generations, static_argnames=("config", "length"))
 run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termination are no-ops.
 
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
 
 
-_init_program = jax.jit(init, static_argnames=("config",))
+init_program = programs.jit(init, static_argnames=("config",))
 
 
 def _pad_rows(tree, rows: int):
@@ -322,20 +323,14 @@ def init_inputs(problem: Problem, config: GAConfig, seeds=None, start_tour=None)
 def init_jit(key, problem: Problem, config: GAConfig, seeds=None, start_tour=None) -> GAState:
     """`init`, compiled once per config and problem shape (seeds and start tour are traced)."""
     seeds, start_tour, k = init_inputs(problem, config, seeds, start_tour)
-    return _init_program(key, problem, config, seeds, start_tour, k)
+    return init_program(key, problem, config, seeds, start_tour, k)
 
 
 def init_shapes(problem: Problem, config: GAConfig, start_tour=None) -> GAState:
     """The GAState `init_jit` returns, as ShapeDtypeStructs: traced once per config and
     problem shape (the trace the compiled init then reuses), nothing computed."""
     inputs = init_inputs(problem, config, None, start_tour)
-    return _init_program.eval_shape(jax.random.key(0), problem, config, *inputs)
-
-
-def lower_init(key, problem: Problem, config: GAConfig, seeds=None, start_tour=None):
-    """The lowered program `init_jit` runs (for its memory analysis, or a timed compile)."""
-    seeds, start_tour, k = init_inputs(problem, config, seeds, start_tour)
-    return _init_program.lower(key, problem, config, seeds, start_tour, k)
+    return init_program.eval_shape(jax.random.key(0), problem, config, *inputs)
 
 
 def run(

@@ -39,6 +39,7 @@ import optax
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import kinematics, objective
 from jaxbump.model.chromosome import Chromosome
+from jaxbump.world import programs
 from jaxbump.world.problem import Plan, Problem
 
 OPTIMIZERS = ("adam", "lbfgs")
@@ -276,6 +277,6 @@ def refine(
     return _refine_batch(problem, chromosomes, config)
 
 
-@partial(jax.jit, static_argnames="config")
+@programs.jit(static_argnames="config")
 def _refine_batch(problem, chromosomes, config):
     return jax.vmap(refine_one, in_axes=(None, 0, None))(problem, chromosomes, config)

@@ -22,24 +22,35 @@ def memory_needed(problem: Problem, config: GAConfig, chunk: int, start_tour=Non
     lowered for the state the compiled init returns (its `out_info`, and on several devices its
     output shardings: the chunk `run` calls, not a second program), so that nothing is traced
     that a second solve of the same shapes would trace again."""
-    lowered = ga.lower_init(jax.random.key(0), problem, config, None, start_tour)
-    init, state = lowered.compile(), lowered.out_info
+    inputs = ga.init_inputs(problem, config, None, start_tour)
+    init, state = compiled(ga.init_program, jax.random.key(0), problem, config, *inputs)
     if config.devices > 1:  # the state `run` passes lives on the mesh: lower the chunk for that
         state = jax.tree_util.tree_map(
             lambda s, sharding: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding),
             state,
             init.output_shardings,
         )
-    chunk_program = ga.run_chunk.lower(
-        state, problem, make_params(), jnp.int32(1), jnp.int32(1), config=config, length=chunk
-    ).compile()
+    never = jnp.int32(1)
+    chunk_program, _ = compiled(
+        ga.run_chunk, state, problem, make_params(), never, never, config=config, length=chunk
+    )
     stats = []
-    for compiled in (init, chunk_program):
-        m = compiled.memory_analysis()
+    for program in (init, chunk_program):
+        m = program.memory_analysis()
         if m is None:
             return 0
         stats.append(program_bytes(m))
     return max(stats)
+
+
+def compiled(jitted, *args, **kwargs):
+    """(compiled program, its outputs' ShapeDtypeStructs) of a `programs.jit` function for
+    these arguments: the stored program a call runs when there is one, else the plain jit's."""
+    program = jitted.compiled(*args, **kwargs)
+    if program is not None:
+        return program, program.out_info
+    lowered = jitted.lower(*args, **kwargs)
+    return lowered.compile(), lowered.out_info
 
 
 def program_bytes(memory_analysis) -> int:

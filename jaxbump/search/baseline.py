@@ -13,7 +13,6 @@ The paper's point is that planning both together beats planning them apart; thes
 from __future__ import annotations
 
 import itertools
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +21,7 @@ import numpy as np
 from jaxbump.model import chromosome, objective
 from jaxbump.model.checker import Verification, verify
 from jaxbump.search import cluster
+from jaxbump.world import programs
 from jaxbump.world.problem import Plan, make_problem
 from jaxbump.world.scene import Scene
 
@@ -59,7 +59,7 @@ def euclidean_tour(scene: Scene) -> list[int]:
     return [i + 1 for i in tour]
 
 
-@partial(jax.jit, static_argnames=("num_candidates", "num_intermediate", "motion_samples"))
+@programs.jit(static_argnames=("num_candidates", "num_intermediate", "motion_samples"))
 def _dp(key, problem, tour, *, num_candidates, num_intermediate, motion_samples):
     targets = problem.tasks[tour]
     configs, miss = cluster.ik_samples(key, problem, targets, num_candidates)  # (M, K, n)

@@ -31,6 +31,7 @@ import numpy as np
 from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import kinematics, objective
 from jaxbump.model.chromosome import REACH_TOLERANCE, Chromosome
+from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 
 # Seconds the DP charges per unit of violation (Flat, unit heights): a link point on the outer
@@ -494,9 +495,9 @@ def seed_plan(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
     return jax.tree_util.tree_map(lambda x: x[0], plans), costs[0]
 
 
-seed_plan_jit = jax.jit(seed_plan, static_argnums=(3, 4))
-seed_plans_jit = jax.jit(seed_plans, static_argnums=(3, 4, 5))
-fold_plans_jit = jax.jit(fold_plans, static_argnums=(3, 4))
+seed_plan_jit = programs.jit(seed_plan, static_argnums=(3, 4))
+seed_plans_jit = programs.jit(seed_plans, static_argnums=(3, 4, 5))
+fold_plans_jit = programs.jit(fold_plans, static_argnums=(3, 4))
 
 
 def screened_tours(tour, all_tours: int) -> jax.Array:
@@ -547,4 +548,4 @@ def screen_tours(key, problem: Problem, chrom: Chromosome, screen: Screen):
     return tours, jax.lax.map(cost, tours, batch_size=8)
 
 
-screen_tours_jit = jax.jit(screen_tours, static_argnums=3)
+screen_tours_jit = programs.jit(screen_tours, static_argnums=3)

@@ -25,6 +25,7 @@ from jaxbump.model import objective
 from jaxbump.search import legs as legs_lib
 from jaxbump.search import roadmap as roadmap_lib
 from jaxbump.search import tours as tours_lib
+from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 from jaxbump.world.scene import Scene
 
@@ -107,11 +108,11 @@ def build_roadmap(key, scene: Scene, problem: Problem, rs: RoadmapSettings, uppe
     return roadmap_lib.Roadmap(nodes, time_table, below), obs
 
 
-_candidates_jit = jax.jit(roadmap_lib.task_candidates, static_argnums=(3, 4))
-_vias_jit = jax.jit(roadmap_lib.vias, static_argnums=(3, 4))
-_legs_jit = jax.jit(legs_lib.leg_table, static_argnums=(1, 2, 3))
-_cycle_times_jit = jax.jit(tours_lib.cycle_times, static_argnums=2)
-_evolve_jit = jax.jit(tours_lib.evolve, static_argnums=(2, 3, 4))
+_candidates_jit = programs.jit(roadmap_lib.task_candidates, static_argnums=(3, 4))
+_vias_jit = programs.jit(roadmap_lib.vias, static_argnums=(3, 4))
+_legs_jit = programs.jit(legs_lib.leg_table, static_argnums=(1, 2, 3))
+_cycle_times_jit = programs.jit(tours_lib.cycle_times, static_argnums=2)
+_evolve_jit = programs.jit(tours_lib.evolve, static_argnums=(2, 3, 4))
 
 
 def best_tours(key, leg_time, m: int, k: int, rs: RoadmapSettings):

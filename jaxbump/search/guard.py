@@ -3,13 +3,11 @@ error that names the term, never a result (ObjectiveError; the CLI exits 1 with 
 
 from __future__ import annotations
 
-from functools import partial
-
-import jax
 import numpy as np
 
 from jaxbump.evolution.settings import GAConfig
 from jaxbump.model import objective
+from jaxbump.world import programs
 from jaxbump.world.problem import Plan
 from jaxbump.world.scene import Scene
 
@@ -19,7 +17,7 @@ class ObjectiveError(RuntimeError):
     the term."""
 
 
-@partial(jax.jit, static_argnames="motion_samples")
+@programs.jit(static_argnames="motion_samples")
 def _terms(problem, plan: Plan, motion_samples: int):
     """E's terms of `plan`, and the motion Flat when motion_samples > 0: one compiled program
     (op by op, the guard compiled some 100 small programs on a solve's first plan)."""

@@ -47,6 +47,7 @@ from jaxbump.model.chromosome import REACH_TOLERANCE, in_limits
 from jaxbump.search import legs as legs_lib
 from jaxbump.search import roadmap as roadmap_lib
 from jaxbump.search.cluster import coherent_candidates, solve_onto
+from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 
 
@@ -154,7 +155,7 @@ def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: 
     return Layers(task_c, inter_c, task_ok, inter_ok)
 
 
-_layers_jit = jax.jit(layers, static_argnums=(7, 8))
+_layers_jit = programs.jit(layers, static_argnums=(7, 8))
 
 
 def layer_pairs(r: int) -> list[tuple[int, int]]:
@@ -292,9 +293,9 @@ def through_bounds(w, r: int) -> jax.Array:
 
 
 # batched over P incumbents, r static
-_leg_jit = jax.jit(leg_dp, static_argnums=1)
-_cycles_batch = jax.jit(jax.vmap(cycles, in_axes=(0, None)), static_argnums=1)
-_bounds_batch = jax.jit(jax.vmap(through_bounds, in_axes=(0, None)), static_argnums=1)
+_leg_jit = programs.jit(leg_dp, static_argnums=1)
+_cycles_batch = programs.jit(jax.vmap(cycles, in_axes=(0, None)), static_argnums=1)
+_bounds_batch = programs.jit(jax.vmap(through_bounds, in_axes=(0, None)), static_argnums=1)
 
 
 def fastest(w, r: int) -> np.ndarray:

@@ -25,6 +25,7 @@ from jaxbump.model import objective
 from jaxbump.model.checker import may_be_free, missed_tasks, verify
 from jaxbump.model.chromosome import Chromosome, as_rows, take
 from jaxbump.search import cluster
+from jaxbump.world import programs
 from jaxbump.world.scene import Scene
 
 # The settings read here are [ga] keys (docs/formats.md; the measurements behind their
@@ -154,7 +155,7 @@ def terms_and_time(problem, chrom: chrom_lib.Chromosome, config: GAConfig):
     return *chrom_lib.search_terms(problem, chrom, config), objective.cycle_time(problem, plan)
 
 
-_terms_batch = jax.jit(jax.vmap(terms_and_time, in_axes=(None, 0, None)), static_argnums=2)
+_terms_batch = programs.jit(jax.vmap(terms_and_time, in_axes=(None, 0, None)), static_argnums=2)
 
 
 # Candidates evaluated per call of `pool_terms`' one compiled program: pools of every size (a
@@ -293,4 +294,4 @@ def top_individuals(state: GAState, k: int) -> Chromosome:
 
 # top_individuals as one compiled program for the host loop (op by op it compiles some 20 small
 # programs for every new population shape).
-top_individuals_jit = jax.jit(top_individuals, static_argnums=1)
+top_individuals_jit = programs.jit(top_individuals, static_argnums=1)

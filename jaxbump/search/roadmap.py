@@ -44,6 +44,7 @@ import numpy as np
 from jaxbump.model import kinematics, objective
 from jaxbump.model.chromosome import REACH_TOLERANCE, in_limits
 from jaxbump.search.cluster import ik_samples
+from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 from jaxbump.world.scene import Scene
 
@@ -273,7 +274,7 @@ def _move_times(problem: Problem, obs: Obstacles, a, b, samples: int, block: int
     return times.reshape(-1)[: a.shape[0]], blocked.reshape(-1)[: a.shape[0]]
 
 
-_move_times_jit = jax.jit(_move_times, static_argnums=(4, 5))
+_move_times_jit = programs.jit(_move_times, static_argnums=(4, 5))
 
 
 def certify_once(problem: Problem, obs: Obstacles, a, b, samples: int, block: int = 128):
@@ -367,7 +368,7 @@ def cycle_bounds(w, num_tasks: int, k: int, r: int) -> jax.Array:
     return jnp.minimum(bound, bound.T)
 
 
-_cycle_bounds_jit = jax.jit(cycle_bounds, static_argnums=(1, 2, 3))
+_cycle_bounds_jit = programs.jit(cycle_bounds, static_argnums=(1, 2, 3))
 
 
 def edge_table(

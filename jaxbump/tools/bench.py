@@ -22,10 +22,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbump.evolution import evaluation, ga
+from jaxbump.evolution import evaluation, ga, memory
 from jaxbump.evolution import settings as settings_lib
 from jaxbump.search import tours as tours_lib
 from jaxbump.tools import cache
+from jaxbump.world import programs
 from jaxbump.world.problem import make_problem
 from jaxbump.world.scene import Scene
 
@@ -58,19 +59,19 @@ def peak_rss_mb() -> float:
 
 
 def _compiled(key, problem, params, config, generations: int):
-    """(init, a chunk of `generations`, the population's energy), compiled ahead of time."""
+    """(init, a chunk of `generations`, the population's energy), compiled ahead of time: the
+    stored programs a solve runs (jaxbump.world.programs) where the store is on."""
     never = jnp.int32(2**30)
-    shape = ga.init_shapes(problem, config)
-    init = ga.lower_init(key, problem, config).compile()
-    chunk = ga.run_chunk.lower(
-        shape, problem, params, never, never, config=config, length=generations
-    ).compile()
-    evaluate = (
-        jax.jit(evaluation.population_energy, static_argnames="config")
-        .lower(problem, shape.population, config)
-        .compile()
+    inputs = ga.init_inputs(problem, config)
+    init, shape = memory.compiled(ga.init_program, key, problem, config, *inputs)
+    chunk, _ = memory.compiled(
+        ga.run_chunk, shape, problem, params, never, never, config=config, length=generations
     )
+    evaluate, _ = memory.compiled(_energy, problem, shape.population, config)
     return init, chunk, evaluate
+
+
+_energy = programs.jit(evaluation.population_energy, static_argnames="config")
 
 
 def bench(

@@ -40,6 +40,7 @@ from pathlib import Path
 import jax
 
 from jaxbump.search.result import write_atomic
+from jaxbump.world import programs
 
 # Past this many bytes on disk, the least recently used executables are evicted, down to
 # EVICT_TO of it. A solve of a shipped scene writes about 2-3 MB (some 300 entries).
@@ -80,13 +81,17 @@ def enable(directory: str | os.PathLike | None = None) -> Path:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECS)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     jax.config.update("jax_enable_compilation_cache", True)
-    _install(SharedDirectoryCache(path))
+    store = SharedDirectoryCache(path)
+    # the stored programs (jaxbump.world.programs) live beside the executables, in the same
+    # store, so they are evicted and written as they are
+    programs.use(store if _install(store) else None)
     return path
 
 
 def disable() -> None:
     """No persistent cache for the rest of this process (compilations already loaded stay)."""
     jax.config.update("jax_enable_compilation_cache", False)
+    programs.use(None)
 
 
 def directory() -> Path | None:

@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxbump.model import checker
 from jaxbump.search.cluster import ik_samples
+from jaxbump.world import programs
 from jaxbump.world.problem import make_problem
 from jaxbump.world.scene import Scene
 
@@ -31,7 +32,7 @@ NUM_SAMPLES = 4096
 REACH_TOLERANCE = 1e-4
 
 
-_ik_samples = jax.jit(ik_samples, static_argnums=3)
+_ik_samples = programs.jit(ik_samples, static_argnums=3)
 
 
 class TaskReach(NamedTuple):

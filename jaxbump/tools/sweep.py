@@ -44,7 +44,7 @@ from jaxbump.search.pool import top_individuals
 from jaxbump.search.result import write_atomic
 from jaxbump.search.runs import Start, best_seeds, start_tours, successive
 from jaxbump.search.solver import finish
-from jaxbump.world import tabular
+from jaxbump.world import programs, tabular
 from jaxbump.world.problem import make_problem
 from jaxbump.world.scene import Scene, SceneError, check_ga_table, load_scene
 
@@ -239,10 +239,10 @@ def _chunk_batch(states, problems, params, max_gen, max_stall, *, config, length
     return jax.vmap(step)(states, problems, params, max_gen, max_stall)
 
 
-init_batch = jax.jit(_init_batch, static_argnames="config")
-chunk_batch = jax.jit(_chunk_batch, static_argnames=("config", "length"))
-_top_batch = jax.jit(jax.vmap(top_individuals, in_axes=(0, None)), static_argnums=1)
-_split_batch = jax.jit(jax.vmap(jax.random.split))
+init_batch = programs.jit(_init_batch, static_argnames="config")
+chunk_batch = programs.jit(_chunk_batch, static_argnames=("config", "length"))
+_top_batch = programs.jit(jax.vmap(top_individuals, in_axes=(0, None)), static_argnums=1)
+_split_batch = programs.jit(jax.vmap(jax.random.split))
 
 
 def _stack(trees):
@@ -251,8 +251,10 @@ def _stack(trees):
 
 def _check_memory(states, problems, params, limits, config, chunk, size):
     """MemoryNeeded before any generation when the batch's compiled chunk would not fit."""
-    lowered = chunk_batch.lower(states, problems, params, *limits, config=config, length=chunk)
-    m = lowered.compile().memory_analysis()
+    compiled, _ = memory.compiled(
+        chunk_batch, states, problems, params, *limits, config=config, length=chunk
+    )
+    m = compiled.memory_analysis()
     if m is None:
         return
     memory.refuse_if_short(
