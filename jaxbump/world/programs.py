@@ -2,22 +2,26 @@
 
 JAX's persistent compilation cache (jaxbump/tools/cache.py) keeps XLA's executables, keyed by
 the lowered program, so a process must still trace and lower every program to find its
-entry: on 2 cores some 24 s of a warm default Scene II solve's 72 s. `jit` is `jax.jit` with
-one more level of cache. On its first call with given static arguments and argument shapes
-it exports the program (`jax.export`: the traced and lowered StableHLO) into the same store
-as the executables; a later process deserializes it, and compiling it is a lookup in the
-persistent cache. The executable is the one `jax.jit` compiles from the same module, so the
-results are the same bits (tests/test_programs.py).
+entry: 12.7 s (6.9 s tracing, 5.9 s lowering, by JAX's own log) of a warm default Scene II
+solve on 2 cores. `jit` is `jax.jit` with one more level of cache. On its first call with
+given static arguments and argument shapes it exports the program (`jax.export`: the traced
+and lowered StableHLO) into the same store as the executables; a later process deserializes
+it, and compiling it is a lookup in the persistent cache (the same solve: 0.2 s tracing and
+1.9 s lowering left, most of it the small eager operations between programs). The
+executable is the one XLA compiles from the same module, so the results are the same bits
+(tests/test_programs.py).
 
 The key of a stored program is everything that can change it: the source of the whole
 package (any edit starts afresh), the JAX, jaxlib and store versions, the backend, its
-device kind and XLA_FLAGS, the function's name, the static arguments' repr, and the pytree
-structure, shapes, dtypes and weak types of the others. Where a program cannot be stored
-(static arguments whose repr names a memory address, arguments that are tracers because the
-call is inside another transformation, several devices, a function `jax.export` refuses, an
-output that does not pickle) `jit` calls the plain `jax.jit`. An entry that does not load is
-a miss. The store is on exactly when jaxbump's persistent cache is (`use`, from
-`jaxbump.tools.cache.enable`).
+device kind, XLA_FLAGS and the JAX settings that change tracing (`TRACE_FLAGS`), where the
+function is defined, the static arguments' repr, and the pytree structure, shapes, dtypes
+and weak types of the others. Only functions defined at a module's top level are stored
+(unless given a `name`): one defined in a function may close over values the key cannot
+see. Where a program cannot be stored (static arguments whose repr names a memory address,
+arguments that are tracers because the call is inside another transformation, several
+devices, a function `jax.export` refuses, an output that does not pickle) `jit` calls the
+plain `jax.jit`, and `refusals` says why. An entry that does not load is a miss. The store
+is on exactly when jaxbump's persistent cache is (`use`, from `jaxbump.tools.cache.enable`).
 """
 
 from __future__ import annotations
@@ -35,6 +39,15 @@ import jaxlib
 
 # Bumped when the layout of an entry changes.
 FORMAT = 1
+# The JAX settings that change what a function traces to (and so belong in the key).
+TRACE_FLAGS = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_numpy_rank_promotion",
+    "jax_numpy_dtype_promotion",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+)
 
 _backend = None  # get(key) -> bytes | None and put(key, bytes): cache.SharedDirectoryCache
 _source = None
@@ -184,7 +197,7 @@ class StoredJit:
             device.platform,
             getattr(device, "device_kind", ""),
             os.environ.get("XLA_FLAGS", ""),
-            bool(jax.config.jax_enable_x64),
+            tuple(str(getattr(jax.config, flag, None)) for flag in TRACE_FLAGS),
             self._name,
             repr(static),
             str(tree),
