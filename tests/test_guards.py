@@ -13,6 +13,7 @@ from jaxbump.search import guard
 from jaxbump.search.guard import ObjectiveError
 from jaxbump.search.solver import solve
 from jaxbump.tools.cli import main
+from jaxbump.world import programs
 
 PLAIN = '\npreset = "paper"\nruns = 1\n'
 
@@ -21,10 +22,14 @@ PLAIN = '\npreset = "paper"\nruns = 1\n'
 def _unpatched_guard():
     """The guard's terms are compiled once per plan shape, and a trace keeps the term patched
     when it ran: that program is dropped before and after every test, so that no test (here or
-    later in this process) checks a plan with another test's patch."""
+    later in this process) checks a plan with another test's patch; and no program traced here
+    is stored (jaxbump.world.programs), so that no later process loads a patched one."""
+    before = programs._backend
+    programs.use(None)
     guard._terms.clear_cache()
     yield
     guard._terms.clear_cache()
+    programs.use(before)
 
 
 def test_a_nan_term_stops_the_solve_and_is_named(configs, monkeypatch):

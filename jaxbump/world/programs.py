@@ -22,6 +22,10 @@ arguments that are tracers because the call is inside another transformation, se
 devices, a function `jax.export` refuses, an output that does not pickle) `jit` calls the
 plain `jax.jit`, and `refusals` says why. An entry that does not load is a miss. The store
 is on exactly when jaxbump's persistent cache is (`use`, from `jaxbump.tools.cache.enable`).
+
+A program is traced once per key, so a patch of a function it calls (as tests patch a term of
+the objective) is stored with it and seen by every later process: patch with the store off
+(`use(None)`), as `jax.jit`'s own cache needs `clear_cache()`.
 """
 
 from __future__ import annotations
@@ -143,6 +147,11 @@ class StoredJit:
 
     def eval_shape(self, *args, **kwargs):
         return self._jit.eval_shape(*args, **kwargs)
+
+    def clear_cache(self) -> None:
+        """Forget this process's compiled programs (the store keeps its entries)."""
+        self._programs.clear()
+        self._jit.clear_cache()
 
     def _cache_size(self) -> int:
         """How many programs this function compiled in this process, stored or plain."""
