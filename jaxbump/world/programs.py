@@ -66,10 +66,6 @@ def use(backend) -> None:
     _backend = backend
 
 
-def enabled() -> bool:
-    return _backend is not None
-
-
 def source_hash() -> str:
     """sha256 of every module of the package, read once a process."""
     global _source
@@ -137,7 +133,6 @@ class StoredJit:
         self._programs = {}
         self._name = name if name is not None else _definition_site(fn, depth + 1)
         functools.update_wrapper(self, fn)
-        self.__wrapped__ = fn
 
     def lower(self, *args, **kwargs):
         return self._jit.lower(*args, **kwargs)
