@@ -8,7 +8,7 @@ from jaxbump import surface_height
 from jaxbump.model.objective import bump_height
 from jaxbump.world.problem import make_problem
 from jaxbump.world.scene import load_scene
-from jaxbump.world.surface import basis_table, knot_vector, z_values
+from jaxbump.world.surface import evaluate, knot_vector, z_values
 
 DEGREES = [(1, 1), (2, 2), (3, 3), (1, 2), (3, 1), (2, 3)]
 
@@ -103,17 +103,24 @@ def test_walls_are_high():
     np.testing.assert_allclose(h, [1.0, 1.0, 0.0])
 
 
-@pytest.mark.parametrize("num_ctrl,degree", [(9, 1), (12, 2), (64, 2), (20, 3)])
-def test_interior_spans_share_the_uniform_basis(num_ctrl, degree):
-    """What surface._basis relies on for its select path: on clamped uniform knots every span
-    p .. S - p - 1 has the same polynomials, only the p spans at either end can differ."""
-    table = basis_table(num_ctrl, degree)
-    spans = num_ctrl - degree
-    interior = table[degree : spans - degree]
-    np.testing.assert_allclose(interior, np.broadcast_to(table[degree], interior.shape), atol=1e-12)
-    if degree >= 2:  # the clamped end spans differ (degree 1: all are hat functions)
-        assert np.abs(table[0] - table[degree]).max() > 1e-3
-        assert np.abs(table[-1] - table[degree]).max() > 1e-3
+@pytest.mark.parametrize("name", ["scene1", "scene3"])
+def test_the_problems_cell_polynomials_match_scipy(name):
+    """The objective evaluates Problem.patches (the cells' polynomials, built in float64 and
+    stored in float32), not the control net: it must be eq. 3 of the scene's own z-values."""
+    scene = load_scene(f"configs/{name}.toml")
+    problem = make_problem(scene)
+    assert problem.patches.shape == (
+        scene.grid - scene.degree[0],
+        scene.grid - scene.degree[1],
+        scene.degree[0] + 1,
+        scene.degree[1] + 1,
+    )
+    rng = np.random.default_rng(7)
+    u, v = _params(rng, 2000)
+    ref = _oracle(z_values(scene), scene.degree)(np.stack([u, v], -1).astype(np.float64))
+    got = np.asarray(evaluate(problem.patches, u, v))
+    tol = 8 * np.finfo(np.float32).eps * scene.grid * scene.obstacle_height
+    np.testing.assert_allclose(got, ref, rtol=0, atol=tol)
 
 
 def _thin_wall_scene(thickness, angle, rasterization):

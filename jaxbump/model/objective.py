@@ -65,7 +65,7 @@ def bump_height(problem: Problem, points) -> jax.Array:
     """S_z at unit-square points (..., 2); points outside the square are in the wall."""
     u, v = points[..., 0], points[..., 1]
     inside = (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (v <= 1.0)
-    height = surface.evaluate(problem.control, problem.table_u, problem.table_v, u, v)
+    height = surface.evaluate(problem.patches, u, v)
     return jnp.where(inside, height, problem.wall_height)
 
 

@@ -21,8 +21,8 @@ class Problem(NamedTuple):
     """The arrays the objective needs. Lengths are in the unit square (world / size).
 
     control:        (N, N) float32, z-values of the bump surface (eq. 3).
-    table_u:        (N - p, p + 1, p + 1) float32, basis polynomials along u (see surface.py).
-    table_v:        (N - q, q + 1, q + 1) float32, along v.
+    patches:        (N - p, N - q, p + 1, q + 1) float32, S_z as one polynomial per knot cell
+                    (surface.patch_table, computed in float64 from control).
     base:           (2,) float32, joint 0, unit square.
     link_lengths:   (n,) float32, unit square.
     link_t:         (L,) float32, fractions of a link where Flat samples it (midpoint rule).
@@ -36,8 +36,7 @@ class Problem(NamedTuple):
     """
 
     control: jax.Array
-    table_u: jax.Array
-    table_v: jax.Array
+    patches: jax.Array
     base: jax.Array
     link_lengths: jax.Array
     link_t: jax.Array
@@ -77,10 +76,11 @@ def make_problem(scene: Scene, dtype=jnp.float32) -> Problem:
     lo = scene.joint_limits[:, 0]
     hi = np.where(scene.continuous, lo + TWO_PI, scene.joint_limits[:, 1])
     arr = lambda x: jnp.asarray(np.asarray(x, np.float64), dtype)  # noqa: E731
+    control = surface.z_values(scene)
+    table_u, table_v = surface.basis_table(scene.grid, p), surface.basis_table(scene.grid, q)
     return Problem(
-        control=arr(surface.z_values(scene)),
-        table_u=arr(surface.basis_table(scene.grid, p)),
-        table_v=arr(surface.basis_table(scene.grid, q)),
+        control=arr(control),
+        patches=arr(surface.patch_table(control, table_u, table_v)),
         base=arr(scene.to_unit(scene.base)),
         link_lengths=arr(scene.link_lengths / scene.size),
         link_t=arr((np.arange(scene.link_samples) + 0.5) / scene.link_samples),

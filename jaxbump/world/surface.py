@@ -6,9 +6,11 @@ heights z_ij, with clamped (open) uniform knot vectors: p + 1 zeros, the interio
 
 Evaluation avoids Cox-de Boor at run time: on a uniform knot vector every span's p + 1 non-zero
 basis functions are fixed polynomials of the local coordinate t = u S - span in [0, 1]. They are
-tabulated once, in float64, as a (S, p + 1, p + 1) coefficient table; evaluating is a span index,
-p Horner steps and (p + 1)(q + 1) gathers. The span index is clamped rather than nudged by an
-epsilon: in float32, u = 1 scaled by S is exactly S, which belongs to the last span.
+tabulated once, in float64, as a (S, p + 1, p + 1) coefficient table, and with the control
+heights they make S_z one bivariate polynomial per knot cell (`patch_table`, built once a
+scene). Evaluating is a cell index, (p + 1)(q + 1) gathers and a Horner scheme in each
+coordinate. The span index is clamped rather than nudged by an epsilon: in float32, u = 1
+scaled by S is exactly S, which belongs to the last span.
 """
 
 from __future__ import annotations
@@ -68,64 +70,50 @@ def basis_table(num_ctrl: int, degree: int) -> np.ndarray:
     return table
 
 
-# Up to this degree the basis coefficients are picked by selects (see _basis).
-SELECT_MAX_DEGREE = 3
+def patch_table(control, table_u, table_v):
+    """The surface as one polynomial per knot cell: (S_u, S_v, p + 1, q + 1).
 
-
-def _basis(table: jax.Array, x: jax.Array) -> tuple[jax.Array, list[jax.Array]]:
-    """Span index (...,) int32 and the degree + 1 basis values (each (...,)) at x in [0, 1].
-
-    On a clamped uniform knot vector the spans p .. S - p - 1 all carry the same polynomials
-    (the uniform B-spline): only the p spans at each end differ. So, for p <= 3, each
-    coefficient is the interior one replaced by selects at the 2 p boundary spans: elementwise
-    code that XLA vectorizes, no gather at all. Higher degrees gather the span's row of
-    coefficients. Then p Horner steps per basis function. (The selects and scalar control
-    gathers run at about 2.5x the speed of gathered rows on the CPU.)
+    patches[i, j, m, k] is the coefficient of t**m s**k of S_z on cell (i, j), where
+    t = u S_u - i and s = v S_v - j lie in [0, 1]: the sum over the cell's (p + 1)(q + 1) control
+    heights of their basis polynomials' products (eq. 3 regrouped). Works on NumPy arrays (float64,
+    as `make_problem` builds it once a scene) and on traced ones (`surface_height`).
     """
-    spans, width = table.shape[0], table.shape[-1]
-    p = width - 1
+    xp = jnp if isinstance(control, jax.Array) else np
+    p, q = table_u.shape[-1] - 1, table_v.shape[-1] - 1
+    rows = np.arange(table_u.shape[0])[:, None] + np.arange(p + 1)
+    cols = np.arange(table_v.shape[0])[:, None] + np.arange(q + 1)
+    blocks = control[rows[:, None, :, None], cols[None, :, None, :]]  # (S_u, S_v, p+1, q+1)
+    return xp.einsum("iam,jbk,ijab->ijmk", table_u, table_v, blocks)
+
+
+def _cell(spans: int, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Knot span index (...,) int32 and local coordinate t in [0, 1] of x (clamped to [0, 1])."""
     scaled = jnp.clip(x, 0.0, 1.0) * spans
     span = jnp.clip(jnp.floor(scaled).astype(jnp.int32), 0, spans - 1)
-    t = scaled - span.astype(scaled.dtype)
-    rows = table.reshape(spans, width * width)
-    if p <= SELECT_MAX_DEGREE and spans >= 2 * p + 1:
-        edges = list(range(p)) + list(range(spans - p, spans))
-        coef = []
-        for c in range(width * width):
-            value = jnp.broadcast_to(rows[p, c], x.shape)
-            for e in edges:
-                value = jnp.where(span == e, rows[e, c], value)
-            coef.append(value)
-    else:
-        gathered = jnp.take(rows, span, axis=0, mode="clip")
-        coef = [gathered[..., c] for c in range(width * width)]
-    values = []
-    for k in range(width):  # basis function span + k
-        value = coef[k * width + width - 1]
-        for m in range(width - 2, -1, -1):
-            value = value * t + coef[k * width + m]
-        values.append(value)
-    return span, values
+    return span, scaled - span.astype(scaled.dtype)
 
 
-def evaluate(control: jax.Array, table_u: jax.Array, table_v: jax.Array, u, v) -> jax.Array:
-    """S_z at (u, v) (any equal shapes, clamped to [0, 1]) from precomputed basis tables.
+def evaluate(patches: jax.Array, u, v) -> jax.Array:
+    """S_z at (u, v) (any equal shapes, clamped to [0, 1]) from the cells' polynomials
+    (`patch_table`): a cell index, (p + 1)(q + 1) scalar gathers and a two-level Horner scheme.
 
-    The sum over the (p + 1)(q + 1) control heights is written out, one scalar gather each.
-    Reduce the result with a dot product (as objective.py does), not jnp.sum: on the CPU, XLA
-    fuses these gathers into a sum reduction and the whole becomes several times slower.
+    The coefficients are gathered one scalar each: on the CPU that runs faster than gathering the
+    cell's row of coefficients, and faster than summing basis values times control heights (no
+    basis to build, and the same number of gathers). Reduce the result with a dot product (as
+    objective.py does), not jnp.sum: on the CPU, XLA fuses the gathers into a sum reduction and
+    the whole becomes several times slower.
     """
-    span_u, bu = _basis(table_u, u)
-    span_v, bv = _basis(table_v, v)
-    cols = control.shape[1]
-    flat = control.reshape(-1)
-    corner = span_u * cols + span_v
+    spans_u, spans_v, wu, wv = patches.shape
+    i, t = _cell(spans_u, u)
+    j, s = _cell(spans_v, v)
+    flat = patches.reshape(-1)
+    base = (i * spans_v + j) * (wu * wv)
     height = 0.0
-    for a, bu_a in enumerate(bu):
+    for m in range(wu - 1, -1, -1):
         row = 0.0
-        for b, bv_b in enumerate(bv):
-            row = row + bv_b * jnp.take(flat, corner + (a * cols + b), mode="clip")
-        height = height + bu_a * row
+        for k in range(wv - 1, -1, -1):
+            row = row * s + jnp.take(flat, base + (m * wv + k), mode="clip")
+        height = height * t + row
     return height
 
 
@@ -148,7 +136,7 @@ def surface_height(control, u, v, degree=(2, 2)) -> jax.Array:
     table_v = jnp.asarray(basis_table(control.shape[1], q), dtype)
     u = jnp.asarray(u, dtype)
     v = jnp.asarray(v, dtype)
-    return evaluate(control, table_u, table_v, u, v)
+    return evaluate(patch_table(control, table_u, table_v), u, v)
 
 
 def grid_points(origin, size, num: int) -> np.ndarray:
