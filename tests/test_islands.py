@@ -156,8 +156,25 @@ print(json.dumps({
 """
 
 
+# The sharded GA is under test here, not the stages after it (they run on one device and are
+# tested elsewhere): without the pool refinement and the roadmap, the subprocess, which
+# compiles every program afresh for its two devices, compiles only the GA's.
+GA_ONLY = {"refine_pool": 0, "roadmap": 0}
+
+
+def _ga_only_scene(configs, folder):
+    """configs/scene1.toml with GA_ONLY in its [ga] table."""
+    text = (configs / "scene1.toml").read_text()
+    lines = (text if "\n[ga]" in text else text + "\n[ga]\n").splitlines()
+    at = lines.index("[ga]") + 1
+    lines[at:at] = [f"{k} = {v}" for k, v in GA_ONLY.items()]
+    path = folder / "scene1.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path):
-    scene_path = configs / "scene1.toml"
+    scene_path = _ga_only_scene(configs, tmp_path)
     env = dict(os.environ)
     env["XLA_FLAGS"] = env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
     proc = subprocess.run(
@@ -187,9 +204,9 @@ def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path
         assert sorted(result.tour) == [1, 2, 3]
     # one device, same seed and settings: the same run (threefry draws do not depend on the
     # sharding, and every individual is evaluated by the same code) up to the order of float
-    # reductions, which the final refinement's Adam steps amplify: up to 4e-6 relative on
-    # an AMD EPYC host
-    # (a GA and refinement of the pinned test's shapes: their compiled programs come from the cache)
+    # reductions (a refinement's Adam steps amplify them: up to 4e-6 relative on an AMD EPYC
+    # host)
+    # (a GA of the pinned test's shapes: its compiled programs come from the cache)
     one = solve(scene, population=16, generations=4, runs=1).result
     sharded = load_result(tmp_path / "global" / "result.json")
     assert sharded.tour == one.tour
