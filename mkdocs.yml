@@ -6,6 +6,7 @@ strict: true
 # the benchmark scripts' own summaries, linked as files from the pages
 exclude_docs: |
   quality/*/quality.md
+  time_to_quality/time_to_quality.md
 theme:
   name: readthedocs
 nav:
