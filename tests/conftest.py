@@ -32,20 +32,26 @@ SMALL = {
 }
 
 
-def small_scene(folder: Path, name: str) -> tuple[Path, list[str]]:
-    """SMALL for the CLI: a copy of configs/<name>.toml in `folder` whose [ga] table sets
-    the keys the CLI has no flag for (cluster_seed, roadmap, ...), and the `jaxbump solve`
-    arguments that set the rest. A CLI solve of it is the pinned test's solve of that scene, on
-    its compiled programs."""
+def scene_with_ga(folder: Path, name: str, keys: dict) -> Path:
+    """A copy of configs/<name>.toml in `folder` whose [ga] table also sets `keys`."""
     text = (CONFIGS / f"{name}.toml").read_text()
     if "\n[ga]" not in text:
         text += "\n[ga]\n"
     lines = text.splitlines()
     at = lines.index("[ga]") + 1
-    flags = ("population", "generations")
-    lines[at:at] = [f"{k} = {v}" for k, v in SMALL.items() if k not in flags]
+    lines[at:at] = [f"{k} = {v}" for k, v in keys.items()]
     path = Path(folder) / f"{name}.toml"
     path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def small_scene(folder: Path, name: str) -> tuple[Path, list[str]]:
+    """SMALL for the CLI: a copy of configs/<name>.toml in `folder` whose [ga] table sets
+    the keys the CLI has no flag for (cluster_seed, roadmap, ...), and the `jaxbump solve`
+    arguments that set the rest. A CLI solve of it is the pinned test's solve of that scene, on
+    its compiled programs."""
+    flags = ("population", "generations")
+    path = scene_with_ga(folder, name, {k: v for k, v in SMALL.items() if k not in flags})
     args = ["--population", str(SMALL["population"]), "--generations", str(SMALL["generations"])]
     return path, args
 

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from collision_oracle import collides
+from conftest import scene_with_ga
 
 from jaxbump import load_result, load_scene, verify
 from jaxbump.evolution import ga, islands
@@ -162,19 +163,8 @@ print(json.dumps({
 GA_ONLY = {"refine_pool": 0, "roadmap": 0}
 
 
-def _ga_only_scene(configs, folder):
-    """configs/scene1.toml with GA_ONLY in its [ga] table."""
-    text = (configs / "scene1.toml").read_text()
-    lines = (text if "\n[ga]" in text else text + "\n[ga]\n").splitlines()
-    at = lines.index("[ga]") + 1
-    lines[at:at] = [f"{k} = {v}" for k, v in GA_ONLY.items()]
-    path = folder / "scene1.toml"
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-def test_sharded_solve_is_valid_verified_and_equals_one_device(configs, tmp_path):
-    scene_path = _ga_only_scene(configs, tmp_path)
+def test_sharded_solve_is_valid_verified_and_equals_one_device(tmp_path):
+    scene_path = scene_with_ga(tmp_path, "scene1", GA_ONLY)
     env = dict(os.environ)
     env["XLA_FLAGS"] = env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
     proc = subprocess.run(

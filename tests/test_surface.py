@@ -104,10 +104,10 @@ def test_walls_are_high():
 
 
 @pytest.mark.parametrize("name", ["scene1", "scene3"])
-def test_the_problems_cell_polynomials_match_scipy(name):
+def test_the_problems_cell_polynomials_match_scipy(configs, name):
     """The objective evaluates Problem.patches (the cells' polynomials, built in float64 and
     stored in float32), not the control net: it must be eq. 3 of the scene's own z-values."""
-    scene = load_scene(f"configs/{name}.toml")
+    scene = load_scene(configs / f"{name}.toml")
     problem = make_problem(scene)
     assert problem.patches.shape == (
         scene.grid - scene.degree[0],

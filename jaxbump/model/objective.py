@@ -132,7 +132,7 @@ def motion_flatness(problem: Problem, plan: Plan, num_samples: int, shift=None) 
     cannot park a link between two fixed samples (gradient.refine_one).
     """
     if num_samples == 0:
-        return jnp.zeros((), problem.control.dtype)
+        return jnp.zeros((), problem.patches.dtype)
     configs = configuration_sequence(plan)
     delta = move_deltas(configs, problem.continuous)
     k = jnp.arange(num_samples, dtype=configs.dtype)[:, None, None]

@@ -20,9 +20,9 @@ from jaxbump.world.scene import TWO_PI, Scene
 class Problem(NamedTuple):
     """The arrays the objective needs. Lengths are in the unit square (world / size).
 
-    control:        (N, N) float32, z-values of the bump surface (eq. 3).
-    patches:        (N - p, N - q, p + 1, q + 1) float32, S_z as one polynomial per knot cell
-                    (surface.patch_table, computed in float64 from control).
+    patches:        (N - p, N - q, p + 1, q + 1) float32, the bump surface (eq. 3) as one
+                    polynomial per knot cell (surface.patch_table, computed in float64 from the
+                    z-values, surface.z_values).
     base:           (2,) float32, joint 0, unit square.
     link_lengths:   (n,) float32, unit square.
     link_t:         (L,) float32, fractions of a link where Flat samples it (midpoint rule).
@@ -35,7 +35,6 @@ class Problem(NamedTuple):
     wall_height:    () float32, S_z given to points outside the unit square (the walls).
     """
 
-    control: jax.Array
     patches: jax.Array
     base: jax.Array
     link_lengths: jax.Array
@@ -76,11 +75,9 @@ def make_problem(scene: Scene, dtype=jnp.float32) -> Problem:
     lo = scene.joint_limits[:, 0]
     hi = np.where(scene.continuous, lo + TWO_PI, scene.joint_limits[:, 1])
     arr = lambda x: jnp.asarray(np.asarray(x, np.float64), dtype)  # noqa: E731
-    control = surface.z_values(scene)
     table_u, table_v = surface.basis_table(scene.grid, p), surface.basis_table(scene.grid, q)
     return Problem(
-        control=arr(control),
-        patches=arr(surface.patch_table(control, table_u, table_v)),
+        patches=arr(surface.patch_table(surface.z_values(scene), table_u, table_v)),
         base=arr(scene.to_unit(scene.base)),
         link_lengths=arr(scene.link_lengths / scene.size),
         link_t=arr((np.arange(scene.link_samples) + 0.5) / scene.link_samples),
