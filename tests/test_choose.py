@@ -14,10 +14,12 @@ from jaxbump import load_scene
 from jaxbump.evolution import constraint, evaluation, ga
 from jaxbump.evolution import settings as settings_lib
 from jaxbump.model import chromosome as chrom_lib
+from jaxbump.model import objective
 from jaxbump.model.checker import POSITION_TOLERANCE
 from jaxbump.model.chromosome import decode
+from jaxbump.search import cluster, mirror
 from jaxbump.search import pool as pool_lib
-from jaxbump.world.problem import make_problem
+from jaxbump.world.problem import Plan, make_problem
 
 
 def _oracle(scene, plan):
@@ -212,3 +214,53 @@ def test_fold_plans_keep_the_cheapest_within_the_limit(pool_and_scene):
     assert (np.asarray(refined.tour) == np.asarray(best.tour)).all()
     plans, _ = pool_lib.fold_plans(key, problem, config, best, s, 100)
     assert plans.tour.shape[0] == finite.size
+
+
+def test_mirror_plans_are_the_fastest_candidates_reflections_refined(pool_and_scene):
+    """pool.mirror_plans: for the pool's fastest candidate of the least violation class (the
+    oracle's cycle times, the search's violation), at most [ga] mirror_plans plans on its tour,
+    every tip on its point (the oracle's kinematics), each refined from one of that
+    candidate's reflections (jaxbump.search.mirror) and no worse than it by the search energy.
+    The pool: three coherent plans (one posture each, projected onto every task point by
+    damped least squares), whose reflections fit Scene II's limits where random plans'
+    seldom do."""
+    scene, problem, config, random_pool, _ = pool_and_scene
+    postures = jnp.asarray([[1.2, 1.6, 5.2, 5.4], [2.0, 4.2, 0.6, 0.8], [1.0, 1.0, 4.3, 1.4]])
+    project = jax.vmap(  # (3, M, n): every posture onto every task point
+        jax.vmap(lambda q, t: cluster.project_onto(problem, q, t)[0], in_axes=(None, 0)),
+        in_axes=(0, None),
+    )
+    coherent = chrom_lib.take(random_pool, jnp.arange(3))
+    task = project(postures.astype(coherent.task.dtype), problem.tasks)
+    coherent = coherent._replace(task=task, inter=jnp.zeros_like(coherent.inter))
+    pool = coherent
+    plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(pool)
+    times = np.array([_oracle(scene, chrom_lib.take(plans, i))[2] for i in range(len(plans.tour))])
+    s = settings_lib.of_scene(scene, generations=10, mirror_plans=5)
+    terms = jax.jit(evaluation.population_terms, static_argnums=2)
+    _, violation = (np.asarray(x) for x in terms(problem, pool, config))
+    source = int(np.lexsort((times, violation > s.refine_pool_violation))[0])
+    out = pool_lib.mirror_plans(scene, problem, config, pool, s)
+    plan = chrom_lib.take(plans, source)
+    starts = mirror.mirror_plans(
+        scene,
+        np.asarray(plan.tour),
+        np.asarray(plan.task_configs, float),
+        np.asarray(plan.intermediate_configs, float),
+        5,
+    )
+    assert 1 <= out.tour.shape[0] == len(starts) <= 5
+    assert (np.asarray(out.tour) == np.asarray(pool.tour[source])).all()
+    refined_plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(out)
+    tips = arm_tips(scene, np.asarray(refined_plans.task_configs))
+    miss = np.linalg.norm(tips - scene.tasks[np.asarray(refined_plans.tour)], axis=-1)
+    assert miss.max() <= 1e-4 * scene.size
+    # each refined row is at or below the search energy of the reflection it started from:
+    # then, whatever the pairing, the sorted energies are at or below the sorted starts'
+    start_energy = []
+    for _, task, inter in starts:
+        start = Plan(plan.tour, jnp.asarray(task, jnp.float32), jnp.asarray(inter, jnp.float32))
+        e, _ = objective.search_terms(problem, start, config.motion_samples, config.violation_price)
+        start_energy.append(float(e))
+    refined, _ = (np.asarray(x) for x in terms(problem, out, config))
+    np.testing.assert_array_less(np.sort(refined), np.sort(start_energy) * (1 + 1e-5) + 1e-9)

@@ -75,7 +75,14 @@ def _check_anytime_rows(scene, doc, path):
     evals = [int(r["evaluations"]) for r in ga]
     started = [int(r["run"]) + 1 for r in ga]
     assert evals == [pop * (g + k) for g, k in zip(range(1, len(ga) + 1), started, strict=True)]
-    assert [r["stage"] for r in after] == ["runs", "final_dp", "refine_pool", "roadmap", "choice"]
+    assert [r["stage"] for r in after] == [
+        "runs",
+        "mirror",
+        "final_dp",
+        "refine_pool",
+        "roadmap",
+        "choice",
+    ]
     assert all(int(r["evaluations"]) == pop * (len(ga) + runs) for r in after)
     walls = [float(r["wall_s"]) for r in rows]
     assert all(b >= a for a, b in zip(walls, walls[1:], strict=False))

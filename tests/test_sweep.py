@@ -99,7 +99,7 @@ def test_each_run_is_the_solves_search(configs, tmp_path, monkeypatch):
     spec = tmp_path / "spec.toml"
     spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + ga_table))
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    assert finished == [(2, ["runs", "final_dp", "refine_pool", "roadmap", "choice"])] * 4
+    assert finished == [(2, ["runs", "mirror", "final_dp", "refine_pool", "roadmap", "choice"])] * 4
     assert len(seeded) == 4 and all(float(f) == 0.0 for f in seeded)  # the seed fixes the tour
     scene = load_scene(configs / "scene1.toml")
     with open(tmp_path / "out" / "sweep.csv") as f:

@@ -191,6 +191,7 @@ PRESETS = {
         "euclidean_start": False,
         "cluster_seed": 0,
         "refine_pool": 0,
+        "mirror_plans": 0,
         "roadmap": 0,
     },
     "default": {
@@ -216,6 +217,7 @@ PRESETS = {
         "euclidean_start": False,
         "cluster_seed": 128,
         "refine_pool": 16,
+        "mirror_plans": 15,
         "roadmap": 64,
     },
 }

@@ -34,8 +34,8 @@ class History(NamedTuple):
 class Stage(NamedTuple):
     """One stage of a solve after the GA runs, as the anytime view shows it.
 
-    name:        "runs" (the runs' candidates), "final_dp", "refine_pool", "roadmap",
-                 "descent", "retry" or "choice" (the returned plan);
+    name:        "runs" (the runs' candidates), "mirror", "final_dp", "refine_pool",
+                 "roadmap", "descent", "retry" or "choice" (the returned plan);
     wall_s:      seconds since the solve started, at the stage's end;
     generations: GA generations done by then (the retry's included);
     evaluations: the GA's objective evaluations by then, as result.json counts them;

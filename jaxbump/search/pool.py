@@ -24,7 +24,8 @@ from jaxbump.model import chromosome as chrom_lib
 from jaxbump.model import objective
 from jaxbump.model.checker import may_be_free, missed_tasks, verify
 from jaxbump.model.chromosome import Chromosome, as_rows, take
-from jaxbump.search import cluster
+from jaxbump.search import cluster, discrete
+from jaxbump.search import mirror as mirror_lib
 from jaxbump.world import programs
 from jaxbump.world.scene import Scene
 
@@ -281,6 +282,36 @@ def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
     k = int(found.size)
     refined = refine_pool(problem, config, plans, k, refinement_of(s))
     return plans, rows(refined, np.arange(k, 2 * k))
+
+
+def mirror_plans(scene: Scene, problem, config: GAConfig, pool, s: Settings):
+    """The mirror plans (jaxbump.search.mirror) of the pool's fastest candidate of the least
+    violation class (the order `refine_pool` takes them in), at most [ga] mirror_plans
+    reflections, each refined by gradient (`refine_pool`, `refinement_of(s)`), in the pool's
+    encoding: the refined rows only, in `refine_pool`'s order; an empty stack when no
+    reflection fits the joint limits."""
+    _, violations, times = (np.asarray(x) for x in pool_terms(problem, pool, config))
+    order = np.lexsort((times, violations > s.refine_pool_violation))
+    order = order[np.isfinite(times[order])]
+    none = rows(pool, np.zeros(0, int))
+    if not order.size:
+        return none
+    plan = chrom_lib.decode(problem, rows(pool, int(order[0])), config.encoding)
+    tour = np.asarray(plan.tour)
+    found = mirror_lib.mirror_plans(
+        scene, tour, plan.task_configs, plan.intermediate_configs, s.mirror_plans
+    )
+    if not found:
+        return none
+    chroms = []
+    for _, task, inter in found:  # by task id, as the keyed encoding holds them
+        by_id_task, by_id_inter = np.zeros_like(task), np.zeros_like(inter)
+        by_id_task[tour], by_id_inter[tour] = task, inter
+        chroms.append(discrete.keyed(problem, tour, by_id_task, by_id_inter))
+    stack = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *chroms)
+    plans = discrete.in_encoding(problem, stack, config.encoding)
+    k = len(found)
+    return rows(refine_pool(problem, config, plans, k, refinement_of(s)), slice(k, None))
 
 
 def top_individuals(state: GAState, k: int) -> Chromosome:

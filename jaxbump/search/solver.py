@@ -147,6 +147,11 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
     def mark(name, since, certified=0):  # the pool only grows: only its new rows are costed
         stages.append(_stage(name, j, runs, pool, since, stages[-1].cycle_time, certified))
 
+    if s.mirror_plans and s.refine_pool:
+        since = pool.tour.shape[0]
+        pool = cand.joined(pool, cand.mirror_plans(j.scene, problem, config, pool, s))
+        mark("mirror", since)
+
     if s.refine_pool and s.final_dp_plans and cand.cluster_seeding(s, j.tour) and s.runs > 1:
         since = pool.tour.shape[0]
         pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)

@@ -226,6 +226,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "euclidean_start": (boolean, None),
         "cluster_seed": (integer(0, 4096), None),
         "refine_pool": (integer(0, 4096), None),
+        "mirror_plans": (integer(0, 4096), None),
         # The candidates and their refinement (jaxbump.search.pool).
         "candidates": (integer(1, 4096), 32),
         "refine_pool_steps": (integer(1, 100_000), 300),
