@@ -23,6 +23,8 @@ import itertools
 
 import numpy as np
 
+from jaxbump.model.checker import sequence
+
 TWO_PI = 2.0 * np.pi
 
 
@@ -77,7 +79,7 @@ def mirror_plans(scene, tour, task_configs, intermediate_configs, limit: int):
     task = np.asarray(task_configs, float)
     inter = np.asarray(intermediate_configs, float)
     m, r, n = inter.shape
-    seq = np.concatenate([task[:, None], inter], axis=1).reshape(-1, n)
+    seq = sequence(task, inter)
     limits = np.asarray(scene.joint_limits, float)
     lo, hi = limits[:, 0], limits[:, 1]
     found = []

@@ -284,15 +284,22 @@ def fold_plans(key, problem, config: GAConfig, best, s: Settings, limit: int):
     return plans, rows(refined, np.arange(k, 2 * k))
 
 
+def fastest_first(problem, config: GAConfig, pool, violation: float):
+    """(order, times): the pool's candidates with a finite eq. 7 cycle time, those of
+    violation at most `violation` first, each class fastest first (the order `refine_pool`
+    takes them in), and every candidate's cycle time (k,)."""
+    _, violations, times = (np.asarray(x) for x in pool_terms(problem, pool, config))
+    order = np.lexsort((times, violations > violation))
+    return order[np.isfinite(times[order])], times
+
+
 def mirror_plans(scene: Scene, problem, config: GAConfig, pool, s: Settings):
     """The mirror plans (jaxbump.search.mirror) of the pool's fastest candidate of the least
     violation class (the order `refine_pool` takes them in), at most [ga] mirror_plans
     reflections, each refined by gradient (`refine_pool`, `refinement_of(s)`), in the pool's
     encoding: the refined rows only, in `refine_pool`'s order; an empty stack when no
     reflection fits the joint limits."""
-    _, violations, times = (np.asarray(x) for x in pool_terms(problem, pool, config))
-    order = np.lexsort((times, violations > s.refine_pool_violation))
-    order = order[np.isfinite(times[order])]
+    order, _ = fastest_first(problem, config, pool, s.refine_pool_violation)
     none = rows(pool, np.zeros(0, int))
     if not order.size:
         return none

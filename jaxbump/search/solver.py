@@ -209,9 +209,7 @@ def _descent_plans(key, j: runs_lib.Job, pool):
     tours, each from its fastest candidate with the least violation, as chromosomes in the
     solve's encoding (only those that found a certified cycle)."""
     s, problem, config = j.settings, j.problem, j.config
-    _, violations, times = (np.asarray(x) for x in cand.pool_terms(problem, pool, config))
-    order = np.lexsort((times, violations > s.refine_pool_violation))
-    order = order[np.isfinite(times[order])]
+    order, times = cand.fastest_first(problem, config, pool, s.refine_pool_violation)
     tours = np.asarray(pool.tour)[order]
     picks = order[discrete.distinct_tours(tours, times[order], s.descent)]
     if not picks.size:
