@@ -168,6 +168,30 @@ def test_final_dp_plans_join_the_pool_refined(pool_and_scene):
     np.testing.assert_array_less(e_new[3:], e_new[:3][order] * (1 + 1e-6) + 1e-9)
 
 
+def test_final_dp_plans_of_a_given_candidate(pool_and_scene):
+    """with_dp_plans(best=row): the DP plans that row's tour, not the pool's best's, with every
+    tip on its point (the oracle's kinematics)."""
+    scene, problem, config, pool, _ = pool_and_scene
+    s = settings_lib.of_scene(scene, generations=10, cluster_seed=8, final_dp_plans=3, fold_plans=0)
+    terms = jax.jit(evaluation.population_terms, static_argnums=2)
+    energy, violation = (np.asarray(x) for x in terms(problem, pool, config))
+    best = int(np.argmin(np.asarray(constraint.order_key(energy, violation, config))))
+    tours = np.asarray(pool.tour)
+    other = next(i for i in range(len(tours)) if not (tours[i] == tours[best]).all())
+    given = chrom_lib.take(pool, other)
+    out = pool_lib.with_dp_plans(jax.random.key(1), problem, config, pool, s, given)
+    size = pool.tour.shape[0]
+    assert out.tour.shape[0] == size + 6
+    new = chrom_lib.take(out, jnp.arange(size, size + 6))
+    assert (np.asarray(new.tour) == tours[other]).all()
+    plans = jax.vmap(lambda c: decode(problem, c, "keyed"))(new)
+    miss = np.linalg.norm(
+        arm_tips(scene, np.asarray(plans.task_configs)) - scene.tasks[np.asarray(plans.tour)],
+        axis=-1,
+    )
+    assert miss.max() <= 1e-4 * scene.size
+
+
 def test_fold_plans_join_the_pool_refined(pool_and_scene):
     """_with_fold_plans: the pool unchanged, then one plan per fold signature that has a
     candidate at every position (cluster.fold_plans) and the same plans refined, all on the

@@ -244,13 +244,15 @@ def with_cluster_seed(key, problem, config: GAConfig, state, s: Settings, top: i
     return joined(planned, one_row(state.best._replace(tour=tour))), tour
 
 
-def with_dp_plans(key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s: Settings):
-    """`pool` followed by [ga] final_dp_plans plans of the cluster DP for the best candidate
-    (the seeds' compiled program: its cheapest cycles through distinct starts), the same plans
-    refined (`refine_pool`), and the fold plans (`with_fold_plans`; [ga] fold_plans > 0):
-    basins that no run's population settled in, compared after the same refinement as the
-    GA's own."""
-    best = search_best(problem, config, pool)
+def with_dp_plans(
+    key, problem, config: GAConfig, pool: chrom_lib.Chromosome, s: Settings, best=None
+):
+    """`pool` followed by [ga] final_dp_plans plans of the cluster DP for `best` (default: the
+    pool's best candidate; the seeds' compiled program: its cheapest cycles through distinct
+    starts), the same plans refined (`refine_pool`), and the fold plans (`with_fold_plans`;
+    [ga] fold_plans > 0): basins that no run's population settled in, compared after the same
+    refinement as the GA's own."""
+    best = search_best(problem, config, pool) if best is None else best
     plans, _ = cluster.seed_plans_jit(
         key, problem, best, s.cluster_seed, cluster.legs_of(s), s.final_dp_plans
     )  # the key the runs' DP used

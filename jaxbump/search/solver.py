@@ -147,14 +147,22 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
     def mark(name, since, certified=0):  # the pool only grows: only its new rows are costed
         stages.append(_stage(name, j, runs, pool, since, stages[-1].cycle_time, certified))
 
+    final_dp = s.refine_pool and s.final_dp_plans and cand.cluster_seeding(s, j.tour)
+    final_dp = final_dp and s.runs > 1
+    runs_best = cand.search_best(problem, config, pool) if final_dp else None
     if s.mirror_plans and s.refine_pool:
         since = pool.tour.shape[0]
         pool = cand.joined(pool, cand.mirror_plans(j.scene, problem, config, pool, s))
         mark("mirror", since)
 
-    if s.refine_pool and s.final_dp_plans and cand.cluster_seeding(s, j.tour) and s.runs > 1:
-        since = pool.tour.shape[0]
-        pool = cand.with_dp_plans(jax.random.fold_in(runs.key, 2000), problem, config, pool, s)
+    if final_dp:
+        # A reflection that becomes the pool's best may lie in a basin where the DP's plans
+        # refine worse than those of the runs' best: the DP plans from both.
+        since, key = pool.tour.shape[0], jax.random.fold_in(runs.key, 2000)
+        best = cand.search_best(problem, config, pool)
+        pool = cand.with_dp_plans(key, problem, config, pool, s, best)
+        if not _same(best, runs_best):
+            pool = cand.with_dp_plans(key, problem, config, pool, s, runs_best)
         mark("final_dp", since)
     if s.refine_pool:
         since = pool.tour.shape[0]
@@ -170,6 +178,11 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
         pool = cand.joined(pool, _descent_plans(jax.random.fold_in(runs.key, 4000), j, pool))
         mark("descent", since, pool.tour.shape[0] - since)
     return pool, stages
+
+
+def _same(a, b) -> bool:
+    """Whether two pytrees of arrays hold the same values."""
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
 
 def _stage(
