@@ -35,7 +35,9 @@ def _unpatched_guard():
 def test_a_nan_term_stops_the_solve_and_is_named(configs, monkeypatch):
     scene = load_scene(configs / "scene1.toml")
     real = objective.position_error
-    monkeypatch.setattr(objective, "position_error", lambda p, plan: real(p, plan) * np.nan)
+    monkeypatch.setattr(
+        objective, "position_error", lambda p, plan, *joints: real(p, plan, *joints) * np.nan
+    )
     with pytest.raises(ObjectiveError) as info:
         solve(scene, population=34, generations=30, runs=1, preset="paper")
     msg = str(info.value)
@@ -48,7 +50,9 @@ def test_the_cli_exits_1_with_one_line_and_writes_nothing(configs, tmp_path, mon
     scene = tmp_path / "scene.toml"
     scene.write_text((configs / "scene1.toml").read_text() + PLAIN)
     real = objective.flatness
-    monkeypatch.setattr(objective, "flatness", lambda p, plan: real(p, plan) + np.inf)
+    monkeypatch.setattr(
+        objective, "flatness", lambda p, plan, *joints: real(p, plan, *joints) + np.inf
+    )
     out = tmp_path / "out"
     argv = ["solve", str(scene), "--out", str(out), "--quiet"]
     assert main([*argv, "--population", "38", "--generations", "30"]) == 1

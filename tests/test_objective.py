@@ -88,9 +88,11 @@ def _random_plan(scene, key):
     )
 
 
-@pytest.mark.parametrize("name", ["scene1", "scene3"])
-def test_matches_numpy(configs, name):
+@pytest.mark.parametrize("name, r", [("scene1", None), ("scene3", None), ("scene3", 0)])
+def test_matches_numpy(configs, name, r):
+    # r = 0 too: D takes the task tips as every (1 + r)-th row of the sequence's kinematics
     scene = load_scene(configs / f"{name}.toml")
+    scene = scene if r is None else scene.replace(intermediate=r)
     problem = make_problem(scene)
     fn = jax.jit(objective.terms)
     for seed in range(4):

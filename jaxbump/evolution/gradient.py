@@ -158,10 +158,11 @@ def surrogate_energy(
     w = problem.weights
     w_flat = objective.flat_weight(w, config.violation_price)
     e = w[0] * smooth_cycle_time(problem, plan, temperature, config.abs_eps)
+    joints = objective.sequence_joints(problem, plan)
     e = (
         e
-        + w_flat * objective.flatness(problem, plan)
-        + w[2] * objective.position_error(problem, plan)
+        + w_flat * objective.flatness(problem, plan, joints)
+        + w[2] * objective.position_error(problem, plan, joints)
     )
     if config.motion_samples:
         motion = objective.motion_flatness(problem, plan, config.motion_samples, shift)

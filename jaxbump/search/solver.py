@@ -182,7 +182,10 @@ def _final_pool(runs: runs_lib.Runs, j: runs_lib.Job):
 
 def _same(a, b) -> bool:
     """Whether two pytrees of arrays hold the same values."""
-    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    left, right = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(left) == len(right) and all(
+        np.array_equal(x, y) for x, y in zip(left, right, strict=True)
+    )
 
 
 def _stage(
