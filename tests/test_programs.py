@@ -179,3 +179,31 @@ def test_a_warm_process_neither_traces_nor_lowers(tmp_path):
     assert cold["calls"] == 1 and warm["calls"] == 0
     assert warm["y"] == cold["y"]
     np.testing.assert_allclose(cold["y"], np.cos(np.linspace(0.0, 1.0, 7)) ** 2, rtol=1e-6)
+
+
+def test_a_once_program_gives_the_fully_optimized_bits(store, configs):
+    # `once` lowers LLVM's optimization level; XLA's arithmetic must stay the same bits (no
+    # contraction or reassociation that the level would change), checked on the GA's init:
+    # sampling, repair (FABRIK, CCD) and the objective
+    from conftest import small_config
+
+    from jaxbump.world.problem import make_problem
+    from jaxbump.world.scene import load_scene
+
+    scene3 = load_scene(configs / "scene3.toml")
+    problem, config = make_problem(scene3), small_config(scene3)
+    args = (jax.random.key(11), problem, config, *ga.init_inputs(problem, config))
+    plain = jax.jit(ga.init, static_argnames="config")(*args)
+    once = programs.jit(ga.init, static_argnames="config", name="t-once", once=True)
+    assert once.compiler_options == programs.ONCE_OPTIONS
+    key_bits = lambda t: _bits(  # noqa: E731
+        jax.tree_util.tree_map(
+            lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x,
+            t,
+        )
+    )
+    assert key_bits(once(*args)) == key_bits(plain)
+    # and it is its own entry: the options are in the key
+    full = programs.jit(ga.init, static_argnames="config", name="t-once")
+    assert key_bits(full(*args)) == key_bits(plain)
+    assert len(store.data) == 2

@@ -286,7 +286,7 @@ run_chunk.__doc__ = """`length` generations as one lax.scan; steps after termina
 Returns (state, Metrics stacked over the chunk). Compiled once per (config, length, shapes)."""
 
 
-init_program = programs.jit(init, static_argnames=("config",))
+init_program = programs.jit(init, static_argnames=("config",), once=True)
 
 
 def _pad_rows(tree, rows: int):

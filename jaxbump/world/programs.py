@@ -23,6 +23,12 @@ devices, a function `jax.export` refuses, an output that does not pickle) `jit` 
 plain `jax.jit`, and `refusals` says why. An entry that does not load is a miss. The store
 is on exactly when jaxbump's persistent cache is (`use`, from `jaxbump.tools.cache.enable`).
 
+A program that a solve runs once, or a few times, where XLA's compilation costs more than the
+run, is declared `jit(..., once=True)`: LLVM optimizes it at level 1 instead of 3
+(`ONCE_OPTIONS`, which the key includes). Its results are the same bits; its compilation is
+about a third (the GA's init at Scene III's size, population 10,000: 4.3 s -> 1.5 s on 2
+cores) and its run slower (0.14 s -> 0.21 s).
+
 A program is traced once per key, so a patch of a function it calls (as tests patch a term of
 the objective) is stored with it and seen by every later process: patch with the store off
 (`use(None)`), as `jax.jit`'s own cache needs `clear_cache()`.
@@ -43,6 +49,8 @@ import jaxlib
 
 # Bumped when the layout of an entry changes.
 FORMAT = 1
+# XLA's options for a program declared `once` (module docstring).
+ONCE_OPTIONS = {"xla_backend_optimization_level": 1}
 # The JAX settings that change what a function traces to (and so belong in the key).
 TRACE_FLAGS = (
     "jax_enable_x64",
@@ -115,7 +123,7 @@ class StoredJit:
     """`jax.jit(fn, static_argnums=..., static_argnames=...)`, its programs stored (module
     docstring). `lower`, `trace` and `eval_shape` are the plain jit's."""
 
-    def __init__(self, fn, static_argnums=(), static_argnames=(), name=None, depth=1):
+    def __init__(self, fn, static_argnums=(), static_argnames=(), name=None, depth=1, once=False):
         nums = (static_argnums,) if isinstance(static_argnums, int) else tuple(static_argnums)
         names = (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames)
         # as jax.jit does: a static name is also its position, and a position its name
@@ -127,8 +135,12 @@ class StoredJit:
         names += tuple(positional[i] for i in nums if i < len(positional))
         self._static_nums, self._static_names = tuple(sorted(set(nums))), tuple(sorted(set(names)))
         self._fn = fn
+        self.compiler_options = dict(ONCE_OPTIONS) if once else None
         self._jit = jax.jit(
-            fn, static_argnums=self._static_nums, static_argnames=self._static_names
+            fn,
+            static_argnums=self._static_nums,
+            static_argnames=self._static_names,
+            compiler_options=self.compiler_options,
         )
         self._programs = {}
         self._name = name if name is not None else _definition_site(fn, depth + 1)
@@ -203,6 +215,7 @@ class StoredJit:
             os.environ.get("XLA_FLAGS", ""),
             tuple(str(getattr(jax.config, flag, None)) for flag in TRACE_FLAGS),
             self._name,
+            repr(self.compiler_options),
             repr(static),
             str(tree),
             tuple((a.shape, str(a.dtype), a.weak_type) for a in avals),
@@ -224,7 +237,7 @@ class StoredJit:
             exported, out_tree = self._export(static, tree, avals)
             skeleton = jax.tree_util.tree_unflatten(out_tree, list(range(out_tree.num_leaves)))
             _backend.put(key, pickle.dumps((bytes(exported.serialize()), skeleton)))
-        compiled = jax.jit(exported.call).lower(*avals).compile()
+        compiled = jax.jit(exported.call).lower(*avals).compile(self.compiler_options)
         return Program(compiled, tree, out_tree, exported.out_avals)
 
     def _export(self, static, tree, avals):
@@ -260,12 +273,17 @@ def _definition_site(fn, depth: int) -> str | None:
     return f"{where}:{frame.f_lineno}:{getattr(fn, '__qualname__', type(fn).__name__)}"
 
 
-def jit(fn=None, *, static_argnums=(), static_argnames=(), name: str | None = None):
+def jit(fn=None, *, static_argnums=(), static_argnames=(), name: str | None = None, once=False):
     """`jax.jit` with stored programs (module docstring); usable as a decorator. Only the
     programs of functions defined at a module's top level are stored, unless `name` names one
-    elsewhere (the caller vouches that no other program of the same arguments has it)."""
+    elsewhere (the caller vouches that no other program of the same arguments has it).
+    `once`: compiled with `ONCE_OPTIONS`, for a program whose compilation outweighs its runs."""
     if fn is None:
         return functools.partial(
-            jit, static_argnums=static_argnums, static_argnames=static_argnames, name=name
+            jit,
+            static_argnums=static_argnums,
+            static_argnames=static_argnames,
+            name=name,
+            once=once,
         )
-    return StoredJit(fn, static_argnums, static_argnames, name=name, depth=2)
+    return StoredJit(fn, static_argnums, static_argnames, name=name, depth=2, once=once)
