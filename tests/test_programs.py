@@ -49,6 +49,16 @@ def _bits(tree):
     return [np.asarray(x).tobytes() for x in jax.tree_util.tree_leaves(tree)]
 
 
+def _key_bits(tree):
+    """`_bits` of a pytree that may hold PRNG keys (their key data)."""
+    return _bits(
+        jax.tree_util.tree_map(
+            lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x,
+            tree,
+        )
+    )
+
+
 def test_stored_and_loaded_programs_give_jax_jits_bits(store):
     x = jnp.linspace(-3.0, 3.0, 101, dtype=jnp.float32)
     table = {"w": jnp.float32(1.7), "b": jnp.arange(101, dtype=jnp.float32) / 7}
@@ -139,13 +149,7 @@ def test_the_ga_chunk_from_the_store_is_the_plain_chunk(store, configs):
     plain = ga.run_chunk._jit(*args, config=config, length=3)
     fresh = programs.jit(ga.chunk_generations, static_argnames=("config", "length"), name="t")
     stored = fresh(*args, config=config, length=3)
-    key_bits = lambda t: _bits(  # noqa: E731
-        jax.tree_util.tree_map(
-            lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x,
-            t,
-        )
-    )
-    assert key_bits(stored) == key_bits(plain)
+    assert _key_bits(stored) == _key_bits(plain)
 
 
 # A warm process: the stored function's Python body must not run (it would trace it).
@@ -196,14 +200,8 @@ def test_a_once_program_gives_the_fully_optimized_bits(store, configs):
     plain = jax.jit(ga.init, static_argnames="config")(*args)
     once = programs.jit(ga.init, static_argnames="config", name="t-once", once=True)
     assert once.compiler_options == programs.ONCE_OPTIONS
-    key_bits = lambda t: _bits(  # noqa: E731
-        jax.tree_util.tree_map(
-            lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x,
-            t,
-        )
-    )
-    assert key_bits(once(*args)) == key_bits(plain)
+    assert _key_bits(once(*args)) == _key_bits(plain)
     # and it is its own entry: the options are in the key
     full = programs.jit(ga.init, static_argnames="config", name="t-once")
-    assert key_bits(full(*args)) == key_bits(plain)
+    assert _key_bits(full(*args)) == _key_bits(plain)
     assert len(store.data) == 2
