@@ -313,8 +313,11 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
        faster than U: it is dropped (inf) unchecked. The others are tried with samples[0]
        poses: those certified keep their time, those blocked are dropped.
     3. U becomes the fastest cycle of the edges certified so far, the bounds are taken again,
-       and the edges still undecided whose bound is below U are certified with the remaining
-       pose counts; the rest are dropped.
+       and step 2 is repeated with each further pose count of `samples` on the edges still
+       undecided; those left undecided after the last are dropped. Taking the bounds before
+       every count matters where the incumbent is not certified (U infinite at first): the
+       first cycles certified with few poses rule out most of the graph before the many-pose
+       counts.
     Every dropped edge is then provably in no cycle faster than the graph's fastest certified
     one, so the DP on the result is exact over the whole graph."""
     a, b, usable = edge_ends(lay)
@@ -329,7 +332,7 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
     w[idx] = roadmap_lib.certified_times(problem, obs, a[idx], b[idx], samples)
     state[idx] = np.where(np.isfinite(w[idx]), 1, 2)
     upper = fastest(np.where(state == 1, w, np.inf), r)
-    for stage in (samples[:1], samples[1:]):
+    for count in samples:
         lower = np.asarray(
             _bounds_batch(jnp.asarray(np.where(state == 2, np.inf, w), jnp.float32), r)
         )
@@ -337,14 +340,10 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
         useful = (state == 0) & (lower < upper[:, None, None, None, None] * (1 - 1e-6))
         state[(state == 0) & ~useful] = 2
         idx = np.nonzero(useful)
-        if stage and len(idx[0]):
-            if len(stage) == 1:
-                got, blocked = roadmap_lib.certify_once(problem, obs, a[idx], b[idx], stage[0])
-                certified = np.isfinite(got)
-                state[idx] = np.where(certified, 1, np.where(blocked, 2, 0))
-            else:
-                got = roadmap_lib.certified_times(problem, obs, a[idx], b[idx], stage)
-                state[idx] = np.where(np.isfinite(got), 1, 2)
+        if not len(idx[0]):
+            break
+        got, blocked = roadmap_lib.certify_once(problem, obs, a[idx], b[idx], count)
+        state[idx] = np.where(np.isfinite(got), 1, np.where(blocked, 2, 0))
         upper = fastest(np.where(state == 1, w, np.inf), r)
     return np.where(state == 1, w, np.inf).astype(np.float32)
 

@@ -109,28 +109,35 @@ def obstacles_of(scene: Scene) -> Obstacles:
     )
 
 
-def _point_segment(p, a, b):
-    ab = b - a
-    denom = jnp.sum(ab * ab, axis=-1)
-    t = jnp.sum((p - a) * ab, axis=-1) / jnp.where(denom > 0, denom, 1.0)
-    closest = a + jnp.clip(t, 0.0, 1.0)[..., None] * ab
-    return jnp.linalg.norm(p - closest, axis=-1)
+def _point_segment_sq(px, py, sx, sy, ex, ey):
+    """Squared distance of points (px, py) to segments (sx, sy)-(ex, ey), broadcast."""
+    ux, uy = ex - sx, ey - sy
+    denom = ux * ux + uy * uy
+    t = jnp.clip(((px - sx) * ux + (py - sy) * uy) / jnp.where(denom > 0, denom, 1.0), 0.0, 1.0)
+    qx, qy = px - (sx + t * ux), py - (sy + t * uy)
+    return qx * qx + qy * qy
 
 
-def _cross(o, a, b):
-    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
-        b[..., 0] - o[..., 0]
-    )
+def _cross(ox, oy, ax, ay, bx, by):
+    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
 
 
-def _segment_distance(a, b, c, d):
-    """Distance between segments a-b and c-d (broadcast, (..., 2)); 0 where they cross."""
+def _segment_distance_sq(a, b, c, d):
+    """Squared distance between segments a-b and c-d, each an (x, y) pair of broadcastable
+    arrays; 0 where they cross. The coordinates stay apart, and the square root is left to the
+    caller's minimum: XLA's CPU code for length-2 reductions (a norm over the last axis) runs
+    some 16-19 times slower (benchmarks/clearance.py) than these elementwise products."""
+    (ax, ay), (bx, by), (cx, cy), (dx, dy) = a, b, c, d
     dist = jnp.minimum(
-        jnp.minimum(_point_segment(a, c, d), _point_segment(b, c, d)),
-        jnp.minimum(_point_segment(c, a, b), _point_segment(d, a, b)),
+        jnp.minimum(
+            _point_segment_sq(ax, ay, cx, cy, dx, dy), _point_segment_sq(bx, by, cx, cy, dx, dy)
+        ),
+        jnp.minimum(
+            _point_segment_sq(cx, cy, ax, ay, bx, by), _point_segment_sq(dx, dy, ax, ay, bx, by)
+        ),
     )
-    d1, d2 = _cross(c, d, a), _cross(c, d, b)
-    d3, d4 = _cross(a, b, c), _cross(a, b, d)
+    d1, d2 = _cross(cx, cy, dx, dy, ax, ay), _cross(cx, cy, dx, dy, bx, by)
+    d3, d4 = _cross(ax, ay, bx, by, cx, cy), _cross(ax, ay, bx, by, dx, dy)
     crosses = (d1 * d2 < 0) & (d3 * d4 < 0)
     return jnp.where(crosses, 0.0, dist)
 
@@ -144,16 +151,14 @@ def pose_clearance(problem: Problem, obs: Obstacles, theta) -> jax.Array:
     a, b = joints[..., :-1, :], joints[..., 1:, :]  # (..., n, 2)
     wall = jnp.minimum(jnp.minimum(a, 1.0 - a).min(-1), jnp.minimum(b, 1.0 - b).min(-1))
     if obs.start.shape[0]:
-        dist = _segment_distance(a[..., None, :], b[..., None, :], obs.start, obs.end)
-        dist = dist.min(-1)  # (..., n)
+        # links (..., n, 1) against obstacle edges (E,)
+        ax, ay, bx, by = a[..., 0, None], a[..., 1, None], b[..., 0, None], b[..., 1, None]
+        sx, sy, ex, ey = obs.start[:, 0], obs.start[:, 1], obs.end[:, 0], obs.end[:, 1]
+        dist = jnp.sqrt(_segment_distance_sq((ax, ay), (bx, by), (sx, sy), (ex, ey)).min(-1))
         # a link's start inside a polygon, no edge crossed: the whole link may be inside
-        y = a[..., None, 1]
-        sy, ey = obs.start[:, 1], obs.end[:, 1]
-        between = (sy > y) != (ey > y)
-        x_at = obs.start[:, 0] + (y - sy) * (obs.end[:, 0] - obs.start[:, 0]) / jnp.where(
-            ey != sy, ey - sy, 1.0
-        )
-        hits = (between & (a[..., None, 0] < x_at)).astype(jnp.float32)  # (..., n, E)
+        between = (sy > ay) != (ey > ay)
+        x_at = sx + (ay - sy) * (ex - sx) / jnp.where(ey != sy, ey - sy, 1.0)
+        hits = (between & (ax < x_at)).astype(jnp.float32)  # (..., n, E)
         inside = jnp.any(jnp.mod(hits @ obs.member.T, 2.0) > 0.5, axis=-1)
         wall = jnp.minimum(wall, jnp.where(inside, 0.0, dist))
     return wall.min(-1) - obs.half_width
