@@ -156,6 +156,20 @@ def test_flat_and_position_error():
     assert float(objective.position_error(problem, plan)) == pytest.approx(0.16, rel=1e-5)
 
 
+def test_no_configurations_have_no_flatness_and_a_leg_without_intermediates_costs_its_move():
+    """r = 0 (`objective.intermediate = 0`) hands Flat zero configurations: an empty result,
+    and the cluster DP's leg cost is the single move's eq. 6 time with no violation."""
+    from jaxbump.search.cluster import leg_cost
+
+    scene = parse_scene(FREE + "\n[[obstacle]]\npolygon = [[0.5, -1.0], [1.5, -1.0], [1.0, 1.0]]\n")
+    problem = make_problem(scene)
+    assert objective.config_flatness(problem, jnp.zeros((3, 0, 2))).shape == (3, 0)
+    a, b = jnp.array([np.pi, 0.0]), jnp.array([np.pi / 2, 0.3])
+    time, violation = leg_cost(problem, a, b, jnp.zeros((0, 2)), 0)
+    want = np.max(np.abs(np.array([np.pi / 2, 0.3])) / np.asarray(scene.joint_velocity))
+    assert float(time) == pytest.approx(want, rel=1e-6) and float(violation) == 0.0
+
+
 def test_jit_equals_eager_and_vmap_equals_loop(configs):
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)

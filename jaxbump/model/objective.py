@@ -84,7 +84,8 @@ def joints_flatness(problem: Problem, joints) -> jax.Array:
     (`config_flatness` once the kinematics are done)."""
     points = kinematics.link_points(joints, problem.link_t)  # (..., n, L, 2)
     heights = bump_height(problem, points)
-    heights = heights.reshape(heights.shape[:-2] + (-1,))
+    # the n L points of a configuration as one axis (no -1: zero configurations at r = 0)
+    heights = heights.reshape(heights.shape[:-2] + (heights.shape[-2] * heights.shape[-1],))
     # The mean as a dot product: XLA on the CPU would fuse the surface's gathers into a sum
     # reduction and run several times slower (5x on its own: 17 against 77 Mpoints/s).
     return heights @ jnp.full(heights.shape[-1:], 1.0 / heights.shape[-1], heights.dtype)
