@@ -29,9 +29,6 @@ SMALL = {
     "cluster_seed": 16,
     "roadmap": 16,
     "roadmap_vias": 120,
-    "descent_nodes": 16,
-    "descent_local": 8,
-    "descent_rounds": 2,
 }
 
 
@@ -81,7 +78,6 @@ two_opt = 0
 elbow_flip = false
 refine_pool = 0
 roadmap = 0
-descent = 0
 """
 
 
