@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
@@ -22,19 +21,16 @@ import numpy as np
 
 from jaxbump import load_scene
 from jaxbump.search import roadmap
+from jaxbump.tools.bench import median_time
 from jaxbump.world.problem import make_problem
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def median_wall(fn, repeats: int) -> float:
-    fn()  # compiled and run once before timing
-    walls = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        walls.append(time.perf_counter() - start)
-    return float(np.median(walls))
+    """`bench.median_time` of `fn`, run once before timing (compiled)."""
+    fn()
+    return median_time(fn, repeats)
 
 
 def figures(scene, count: int, repeats: int, rng) -> list[dict]:
