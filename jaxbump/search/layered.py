@@ -99,10 +99,14 @@ def _task_layer(key, problem: Problem, obs, own, target, fresh, fresh_miss, sigm
     moved = own + sigma * jax.random.normal(key_local, (local, n), own.dtype)
     flip = jax.random.bernoulli(key_flip, 0.5, (local,))
     moved = moved.at[:, -1].set(jnp.where(flip, -moved[:, -1], moved[:, -1]))
-    near, near_miss = solve_onto(problem, in_limits(problem, moved), target[None, :])
+    # the incumbent re-solved rides in the same batch as its neighbours: one IK program
+    solved, solved_miss = solve_onto(
+        problem, jnp.concatenate([own[None], in_limits(problem, moved)]), target[None, :]
+    )
+    near, near_miss = solved[1:], solved_miss[1:]
+    solved, solved_miss = solved[0], solved_miss[0]
     # the incumbent as it is when its tip is on the point (so that its certified path stays
     # certified, and bounds the round), else with its last two joints re-solved onto it
-    solved, solved_miss = solve_onto(problem, own, target)
     miss = jnp.linalg.norm(kinematics.tip(own, problem.link_lengths, problem.base) - target)
     on = miss <= 10 * REACH_TOLERANCE
     own, own_miss = jnp.where(on, own, solved), jnp.where(on, miss, solved_miss)
@@ -155,7 +159,9 @@ def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: 
     return Layers(task_c, inter_c, task_ok, inter_ok)
 
 
-_layers_jit = programs.jit(layers, static_argnums=(7, 8))
+# once a round: at LLVM's level 3 its IK (FABRIK, the last two joints, the projections)
+# compiled in 62 s at Scene III's size, at level 1 in 21 s, and it runs in 0.03 s
+_layers_jit = programs.jit(layers, static_argnums=(7, 8), once=True)
 
 
 def layer_pairs(r: int) -> list[tuple[int, int]]:
@@ -244,19 +250,22 @@ def leg_path(back, start: int, end: int) -> list[tuple[int, int]]:
 def cycle_dp(legs):
     """The fastest cycle through M legs (M, K, K) (leg i from tour position i to i + 1) from
     every start. Returns ((K,) times, (K, M) int32 the node of every tour position), start s
-    in row s."""
-    m, k, _ = legs.shape
-    f, back = legs[0], []
-    for i in range(1, m):
-        total = f[:, :, None] + legs[i][None]
-        back.append(jnp.argmin(total, axis=1).astype(jnp.int32))
-        f = jnp.min(total, axis=1)
+    in row s. The legs are a scan, not a Python loop, so the program is one size for every M."""
+    k = legs.shape[1]
+
+    def forward(f, leg):
+        total = f[:, :, None] + leg[None]
+        return jnp.min(total, axis=1), jnp.argmin(total, axis=1).astype(jnp.int32)
+
+    f, back = jax.lax.scan(forward, legs[0], legs[1:])  # back[i - 1]: position i's best node
     starts = jnp.arange(k, dtype=jnp.int32)
-    cols, node = [starts] + [None] * (m - 1), starts
-    for i in range(m - 1, 0, -1):
-        node = back[i - 1][starts, node]
-        cols[i] = node
-    return jnp.diagonal(f), jnp.stack(cols, axis=1)
+
+    def backward(node, b):
+        node = b[starts, node]
+        return node, node
+
+    _, cols = jax.lax.scan(backward, starts, back, reverse=True)
+    return jnp.diagonal(f), jnp.concatenate([starts[None], cols]).T
 
 
 def cycles(w, r: int):
@@ -264,32 +273,46 @@ def cycles(w, r: int):
     return cycle_dp(jax.vmap(lambda x: leg_dp(x, r).table)(w))
 
 
+def _around(tables) -> jax.Array:
+    """(M, K, K): around[i] (node at position i + 1, node at position i) the fastest rest of
+    the cycle after leg i, the legs tables (M, K, K) i + 1, ..., i + M - 1 (mod M) in turn."""
+    m, k, _ = tables.shape
+
+    def one(i):
+        def step(acc, j):
+            return min_plus(acc, tables[(i + j) % m]), None
+
+        return jax.lax.scan(step, _identity(k), jnp.arange(1, m))[0]
+
+    return jax.vmap(one)(jnp.arange(m))
+
+
+def _leg_bounds(w, dist, around, r: int) -> jax.Array:
+    """(B, K, K) the through_bounds of one leg: w (B, K, K) its edges, dist (r + 2, K, K) its
+    `LegDP.dist`, around (K, K) the rest of the cycle (`_around`)."""
+    index = {pair: i for i, pair in enumerate(layer_pairs(r))}
+    after = [None] * (r + 2)  # after[q]: (node of layer q, y) fastest to the leg's end
+    after[r + 1] = _identity(w.shape[-1])
+    for q in range(r, -1, -1):
+        after[q] = jnp.min(
+            jnp.stack([min_plus(w[index[(q, t)]], after[t]) for t in range(q + 1, r + 2)]),
+            axis=0,
+        )
+    leg = [None] * len(index)
+    for (p, q), e in index.items():
+        closing = min_plus(after[q], around)  # (node of q, x)
+        leg[e] = w[e] + min_plus(dist[p].T, closing.T)
+    return jnp.stack(leg)
+
+
 def through_bounds(w, r: int) -> jax.Array:
     """(M, B, K, K) s: for every edge of the legs w (M, B, K, K), the fastest cycle through it
     (one node per layer, legs in order, the cycle closed), where the other edges cost w: with
-    lower bounds in w, a lower bound of every cycle that uses the edge."""
-    m, _, k, _ = w.shape
-    index = {pair: i for i, pair in enumerate(layer_pairs(r))}
+    lower bounds in w, a lower bound of every cycle that uses the edge. Vmapped over the legs
+    and scanned around the cycle, so that its program's size does not grow with M."""
     legs = jax.vmap(lambda x: leg_dp(x, r))(w)
-    eye = _identity(k)
-    out = []
-    for i in range(m):
-        around = eye  # (y at position i + 1, x at position i): the rest of the cycle
-        for j in range(1, m):
-            around = min_plus(around, legs.table[(i + j) % m])
-        after = [None] * (r + 2)  # after[q]: (node of layer q, y) fastest to the leg's end
-        after[r + 1] = eye
-        for q in range(r, -1, -1):
-            after[q] = jnp.min(
-                jnp.stack([min_plus(w[i, index[(q, t)]], after[t]) for t in range(q + 1, r + 2)]),
-                axis=0,
-            )
-        leg = [None] * len(index)
-        for (p, q), e in index.items():
-            closing = min_plus(after[q], around)  # (node of q, x)
-            leg[e] = w[i, e] + min_plus(legs.dist[i, p].T, closing.T)
-        out.append(jnp.stack(leg))
-    return jnp.stack(out)
+    around = _around(legs.table)
+    return jax.vmap(lambda x, d, a: _leg_bounds(x, d, a, r))(w, legs.dist, around)
 
 
 # batched over P incumbents, r static
