@@ -287,10 +287,10 @@ PROJECT_STEPS = 30
 PROJECT_DAMPING = 1e-3
 
 
-def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
-    """A configuration with the tip on `target` (2,) near q (n,): damped least squares from q
+def toward_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
+    """(n,) the damped least squares part of `project_onto`: from q (n,) toward `target` (2,)
     in time-scaled joints (theta_j / thetadot_j, so each step is the least joint *time*), kept
-    in the limits, then `kinematics.reach_task` to land exactly. Returns (config (n,), miss)."""
+    in the limits; the tip is near the target, not on it."""
     lengths, base, lo, hi = problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi
     scale = problem.joint_velocity  # theta = scale * s: s in seconds of joint motion
 
@@ -300,9 +300,26 @@ def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
         ds = jac.T @ jnp.linalg.solve(jac @ jac.T + PROJECT_DAMPING * jnp.eye(2), err)
         return jnp.clip(theta + scale * ds, lo, hi), None
 
-    theta, _ = jax.lax.scan(step, chrom_lib.in_limits(problem, q), None, length=steps)
+    return jax.lax.scan(step, chrom_lib.in_limits(problem, q), None, length=steps)[0]
+
+
+def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
+    """A configuration with the tip on `target` (2,) near q (n,): `toward_onto`, then
+    `kinematics.reach_task` to land exactly. Returns (config (n,), miss)."""
+    lengths, base, lo, hi = problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi
+    theta = toward_onto(problem, q, target, steps)
     theta = kinematics.reach_task(theta, target, lengths, base, lo, hi)
     return theta, jnp.linalg.norm(kinematics.tip(theta, lengths, base) - target)
+
+
+def coherent_starts(key, problem: Problem, targets, num: int):
+    """(T, num, n): `coherent_candidates` before their exact landing (`toward_onto` of each
+    random configuration q_k toward every target), for a caller that lands them in one batch
+    with other configurations (`solve_onto`)."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    q = jax.random.uniform(key, (num, problem.num_joints), lo.dtype, lo, hi)
+    each = jax.vmap(lambda qk, t: toward_onto(problem, qk, t), in_axes=(0, None))
+    return jax.lax.map(lambda t: each(q, t), targets)
 
 
 def coherent_candidates(key, problem: Problem, targets, num: int):

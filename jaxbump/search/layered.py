@@ -46,7 +46,7 @@ from jaxbump.model import kinematics
 from jaxbump.model.chromosome import REACH_TOLERANCE, in_limits
 from jaxbump.search import legs as legs_lib
 from jaxbump.search import roadmap as roadmap_lib
-from jaxbump.search.cluster import coherent_candidates, solve_onto
+from jaxbump.search.cluster import coherent_starts, solve_onto
 from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 
@@ -91,45 +91,39 @@ class Layers(NamedTuple):
     inter_ok: jax.Array
 
 
-def _task_layer(key, problem: Problem, obs, own, target, fresh, fresh_miss, sigma, local: int):
-    """(K, n) candidates at one task point (2,) around `own` (n,), then `fresh` (F, n) with
-    their misses (F,); and (K,) usable."""
+def _task_layer(key, problem: Problem, own, target, fresh, sigma, local: int):
+    """(K, n) candidates at one task point (2,): `own` (n,), `local` neighbours of it, then
+    `fresh` (F, n) starts (`cluster.coherent_starts`), all landed on the point in one IK batch
+    (`solve_onto`); and (K,) their misses."""
     key_local, key_flip = jax.random.split(key)
     n = own.shape[0]
     moved = own + sigma * jax.random.normal(key_local, (local, n), own.dtype)
     flip = jax.random.bernoulli(key_flip, 0.5, (local,))
     moved = moved.at[:, -1].set(jnp.where(flip, -moved[:, -1], moved[:, -1]))
-    # the incumbent re-solved rides in the same batch as its neighbours: one IK program
-    solved, solved_miss = solve_onto(
-        problem, jnp.concatenate([own[None], in_limits(problem, moved)]), target[None, :]
-    )
-    near, near_miss = solved[1:], solved_miss[1:]
-    solved, solved_miss = solved[0], solved_miss[0]
+    starts = jnp.concatenate([own[None], in_limits(problem, moved), fresh])
+    configs, miss = solve_onto(problem, starts, target[None, :])
     # the incumbent as it is when its tip is on the point (so that its certified path stays
     # certified, and bounds the round), else with its last two joints re-solved onto it
-    miss = jnp.linalg.norm(kinematics.tip(own, problem.link_lengths, problem.base) - target)
-    on = miss <= 10 * REACH_TOLERANCE
-    own, own_miss = jnp.where(on, own, solved), jnp.where(on, miss, solved_miss)
-    configs = jnp.concatenate([own[None], near, fresh])
-    miss = jnp.concatenate([own_miss[None], near_miss, fresh_miss])
-    ok = (miss <= 10 * REACH_TOLERANCE) & roadmap_lib.free_mask(problem, obs, configs)
-    return configs, ok
+    own_miss = jnp.linalg.norm(kinematics.tip(own, problem.link_lengths, problem.base) - target)
+    on = own_miss <= 10 * REACH_TOLERANCE
+    configs = configs.at[0].set(jnp.where(on, own, configs[0]))
+    return configs, miss.at[0].set(jnp.where(on, own_miss, miss[0]))
 
 
-def _inter_layer(key, problem: Problem, obs, own, sigma, k: int, local: int):
-    """(K, n) intermediate candidates around `own` (n,), and (K,) usable (free)."""
+def _inter_layer(key, problem: Problem, own, sigma, k: int, local: int):
+    """(K, n) intermediate candidates: `own` (n,), `local` neighbours of it, the rest uniform."""
     key_local, key_fresh = jax.random.split(key)
     n = own.shape[0]
     lo, hi = problem.joint_lo, problem.joint_hi
     near = in_limits(problem, own + sigma * jax.random.normal(key_local, (local, n), own.dtype))
     fresh = jax.random.uniform(key_fresh, (k - 1 - local, n), own.dtype, lo, hi)
-    configs = jnp.concatenate([own[None], near, fresh])
-    return configs, roadmap_lib.free_mask(problem, obs, configs)
+    return jnp.concatenate([own[None], near, fresh])
 
 
 def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: int) -> Layers:
     """The Layers around P incumbents: tour (P, M), task (P, M, n) and inter (P, M, r, n) in
-    tour order, sigma (P,) rad."""
+    tour order, sigma (P,) rad. One IK batch and one clearance batch: a program that compiles
+    each once."""
     p, m, r = inter.shape[0], inter.shape[1], inter.shape[2]
     key_t, key_i = jax.random.split(key)
     targets = problem.tasks[tour]  # (P, M, 2)
@@ -139,28 +133,32 @@ def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: 
     sig_i = jnp.broadcast_to(sigma[:, None, None], (p, m, r))
 
     # fresh task candidates that belong together: candidate j of every task point is the
-    # projection of one random configuration (`cluster.coherent_candidates`), so that a whole
+    # projection of one random configuration (`cluster.coherent_starts`), so that a whole
     # cycle in another posture basin is in the graph, not only single nodes of it
     keys_c = jax.random.split(jax.random.fold_in(key, 1), p)
-    fresh, fresh_miss = jax.vmap(
-        lambda kk, tg: coherent_candidates(kk, problem, tg, k - 1 - local)
-    )(keys_c, targets)
+    fresh = jax.vmap(lambda kk, tg: coherent_starts(kk, problem, tg, k - 1 - local))(
+        keys_c, targets
+    )
 
-    def task_one(kk, own, target, fr, fm, sg):
-        return _task_layer(kk, problem, obs, own, target, fr, fm, sg, local)
+    def task_one(kk, own, target, fr, sg):
+        return _task_layer(kk, problem, own, target, fr, sg, local)
 
     def inter_one(kk, own, sg):
-        return _inter_layer(kk, problem, obs, own, sg, k, local)
+        return _inter_layer(kk, problem, own, sg, k, local)
 
-    vt = jax.vmap(jax.vmap(task_one))
-    vi = jax.vmap(jax.vmap(jax.vmap(inter_one)))
-    task_c, task_ok = vt(keys_t, task, targets, fresh, fresh_miss, sig_t)
-    inter_c, inter_ok = vi(keys_i, inter, sig_i)
-    return Layers(task_c, inter_c, task_ok, inter_ok)
+    task_c, miss = jax.vmap(jax.vmap(task_one))(keys_t, task, targets, fresh, sig_t)
+    inter_c = jax.vmap(jax.vmap(jax.vmap(inter_one)))(keys_i, inter, sig_i)
+    n = task_c.shape[-1]
+    free = roadmap_lib.free_mask(
+        problem, obs, jnp.concatenate([task_c.reshape(-1, n), inter_c.reshape(-1, n)])
+    )
+    task_free, inter_free = free[: task_c[..., 0].size], free[task_c[..., 0].size :]
+    task_ok = (miss <= 10 * REACH_TOLERANCE) & task_free.reshape(miss.shape)
+    return Layers(task_c, inter_c, task_ok, inter_free.reshape(inter_c.shape[:-1]))
 
 
-# once a round: at LLVM's level 3 its IK (FABRIK, the last two joints, the projections)
-# compiled in 62 s at Scene III's size, at level 1 in 21 s, and it runs in 0.03 s
+# once a round, compiled at LLVM's level 1: at Scene III's size it compiles in 10.5 s (the
+# IK, its projections and the clearance of every node), at level 3 in 44 s; it runs in 0.04 s
 _layers_jit = programs.jit(layers, static_argnums=(7, 8), once=True)
 
 
