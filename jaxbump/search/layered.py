@@ -352,8 +352,8 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
     idx = np.nonzero(own)
     w[idx] = roadmap_lib.certified_times(problem, obs, a[idx], b[idx], samples)
     state[idx] = np.where(np.isfinite(w[idx]), 1, 2)
-    upper = fastest(np.where(state == 1, w, np.inf), r)
     for count in samples:
+        upper = fastest(np.where(state == 1, w, np.inf), r)
         lower = np.asarray(
             _bounds_batch(jnp.asarray(np.where(state == 2, np.inf, w), jnp.float32), r)
         )
@@ -365,7 +365,6 @@ def certify_graph(problem: Problem, obs, lay: Layers, samples):
             break
         got, blocked = roadmap_lib.certify_once(problem, obs, a[idx], b[idx], count)
         state[idx] = np.where(np.isfinite(got), 1, np.where(blocked, 2, 0))
-        upper = fastest(np.where(state == 1, w, np.inf), r)
     return np.where(state == 1, w, np.inf).astype(np.float32)
 
 
