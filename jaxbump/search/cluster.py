@@ -312,14 +312,20 @@ def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
     return theta, jnp.linalg.norm(kinematics.tip(theta, lengths, base) - target)
 
 
+def _from_shared_draws(key, problem: Problem, targets, num: int, onto):
+    """`onto(problem, q_k, target)` of `num` random configurations q_k, shared by every target
+    (T, 2): the common part of `coherent_starts` and `coherent_candidates`."""
+    lo, hi = problem.joint_lo, problem.joint_hi
+    q = jax.random.uniform(key, (num, problem.num_joints), lo.dtype, lo, hi)
+    each = jax.vmap(lambda qk, t: onto(problem, qk, t), in_axes=(0, None))
+    return jax.lax.map(lambda t: each(q, t), targets)
+
+
 def coherent_starts(key, problem: Problem, targets, num: int):
     """(T, num, n): `coherent_candidates` before their exact landing (`toward_onto` of each
     random configuration q_k toward every target), for a caller that lands them in one batch
     with other configurations (`solve_onto`)."""
-    lo, hi = problem.joint_lo, problem.joint_hi
-    q = jax.random.uniform(key, (num, problem.num_joints), lo.dtype, lo, hi)
-    each = jax.vmap(lambda qk, t: toward_onto(problem, qk, t), in_axes=(0, None))
-    return jax.lax.map(lambda t: each(q, t), targets)
+    return _from_shared_draws(key, problem, targets, num, toward_onto)
 
 
 def coherent_candidates(key, problem: Problem, targets, num: int):
@@ -328,10 +334,7 @@ def coherent_candidates(key, problem: Problem, targets, num: int):
     k of two targets are close in joint time whenever both IK manifolds pass near q_k, the
     posture a whole cycle can keep. (Independent samples per target rarely line up so.)
     Returns (configs (T, num, n), miss (T, num))."""
-    lo, hi = problem.joint_lo, problem.joint_hi
-    q = jax.random.uniform(key, (num, problem.num_joints), lo.dtype, lo, hi)
-    each = jax.vmap(lambda qk, t: project_onto(problem, qk, t), in_axes=(0, None))
-    return jax.lax.map(lambda t: each(q, t), targets)
+    return _from_shared_draws(key, problem, targets, num, project_onto)
 
 
 def detour_edges(problem: Problem, configs, detours, motion_samples: int, price, keep=None):

@@ -152,9 +152,8 @@ def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: 
     free = roadmap_lib.free_mask(
         problem, obs, jnp.concatenate([task_c.reshape(-1, n), inter_c.reshape(-1, n)])
     )
-    task_free, inter_free = free[: task_c[..., 0].size], free[task_c[..., 0].size :]
-    task_ok = (miss <= 10 * REACH_TOLERANCE) & task_free.reshape(miss.shape)
-    return Layers(task_c, inter_c, task_ok, inter_free.reshape(inter_c.shape[:-1]))
+    task_ok = (miss <= 10 * REACH_TOLERANCE) & free[: miss.size].reshape(miss.shape)
+    return Layers(task_c, inter_c, task_ok, free[miss.size :].reshape(inter_c.shape[:-1]))
 
 
 # once a round, compiled at LLVM's level 1: at Scene III's size it compiles in 10.5 s (the
