@@ -8,8 +8,9 @@ samples over the whole joint range, `cluster.ik_samples`; half coherent ones,
 `cluster.coherent_candidates`), every leg costed through `detours` sampled detours whose
 offsets have standard deviations 0.15, 0.5, 1.0 and 2.0 rad in turn (detour 0 the direct move),
 16 motion samples per move, and the cheapest cycle by `cluster.cycle_dp`. The violation price is
-`cluster.VIOLATION_PRICE` times each `--price-scale`. Each plan is checked by the exact checker;
-the line says its eq. 6 cycle time, whether it is collision-free and its minimum clearance.
+the scene's `dp_violation_price` (docs/formats.md) times each `--price-scale`. Each plan is
+checked by the exact checker; the line says its eq. 6 cycle time, whether it is collision-free
+and its minimum clearance.
 
 On Scene I, with the search's price (scale 1), seeds 0-1 of these defaults give 13.336 and
 13.352 s, collision-free with clearance 0.45 (16 detours of 0.15 rad only: 13.31-13.35, the
@@ -29,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from cli_args import parse_seeds  # benchmarks/, the script's folder
 
+from jaxbump.evolution import settings as settings_lib
 from jaxbump.model import chromosome, objective
 from jaxbump.model.checker import verify
 from jaxbump.search import cluster
@@ -39,12 +41,12 @@ SIGMAS = (0.15, 0.5, 1.0, 2.0)
 MOTION_SAMPLES = 16
 
 
-def probe(key, problem, ids, num: int, detours: int, r: int, price):
+def probe(key, problem, ids, num: int, detours: int, r: int, price, projection):
     """(Plan, DP cost) for the tour `ids` (M,) 0-based."""
     k_ind, k_coh, k_off = jax.random.split(key, 3)
     targets = problem.tasks[ids]
     ind, miss_i = cluster.ik_samples(k_ind, problem, targets, num // 2)
-    coh, miss_c = cluster.coherent_candidates(k_coh, problem, targets, num - num // 2)
+    coh, miss_c = cluster.coherent_candidates(k_coh, problem, targets, num - num // 2, projection)
     configs = jnp.concatenate([ind, coh], axis=1)
     miss = jnp.concatenate([miss_i, miss_c], axis=1)
     flat = objective.config_flatness(problem, configs)
@@ -53,7 +55,7 @@ def probe(key, problem, ids, num: int, detours: int, r: int, price):
     offsets = sigma[:, None, None] * jax.random.normal(k_off, (detours, r, n), configs.dtype)
     offsets = offsets.at[0].set(0.0)
     edge, which = cluster.detour_edges(problem, configs, offsets, MOTION_SAMPLES, price)
-    node = jnp.where(miss <= 1e-5, price * flat, cluster.BAD * cluster.VIOLATION_PRICE)
+    node = jnp.where(miss <= 1e-5, price * flat, cluster.BAD * price)
     choice, cost = cluster.cycle_dp(node, edge)
     m = ids.shape[0]
     task = configs[jnp.arange(m), choice]
@@ -78,9 +80,10 @@ def main(argv=None) -> None:
     problem = make_problem(scene)
     tour = [int(t) for t in a.tour.split(",")] if a.tour else list(range(1, scene.num_tasks + 1))
     ids = jnp.asarray(np.asarray(tour) - 1, jnp.int32)
-    run = jax.jit(probe, static_argnums=(3, 4, 5))
+    s = settings_lib.of_scene(scene)
+    run = jax.jit(probe, static_argnums=(3, 4, 5, 7))
     for scale in (float(s) for s in a.price_scale.split(",")):
-        price = jnp.asarray(cluster.VIOLATION_PRICE * scale, jnp.float32)
+        price = jnp.asarray(s.dp_violation_price * scale, jnp.float32)
         for seed in parse_seeds(a.seeds):
             t0 = time.perf_counter()
             plan, _ = run(
@@ -91,6 +94,7 @@ def main(argv=None) -> None:
                 a.detours,
                 scene.intermediate,
                 price,
+                cluster.projection_of(s),
             )
             v = verify(scene, plan)
             tc = float(objective.cycle_time(problem, plan))

@@ -250,8 +250,11 @@ def test_mirror_plans_are_the_fastest_candidates_reflections_refined(pool_and_sc
     seldom do."""
     scene, problem, config, random_pool, _ = pool_and_scene
     postures = jnp.asarray([[1.2, 1.6, 5.2, 5.4], [2.0, 4.2, 0.6, 0.8], [1.0, 1.0, 4.3, 1.4]])
+    projection = cluster.projection_of(settings_lib.of_scene(scene))
     project = jax.vmap(  # (3, M, n): every posture onto every task point
-        jax.vmap(lambda q, t: cluster.project_onto(problem, q, t)[0], in_axes=(None, 0)),
+        jax.vmap(
+            lambda q, t: cluster.project_onto(problem, q, t, projection)[0], in_axes=(None, 0)
+        ),
         in_axes=(0, None),
     )
     coherent = chrom_lib.take(random_pool, jnp.arange(3))

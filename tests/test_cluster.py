@@ -119,11 +119,11 @@ def test_improve_is_never_worse_than_its_start(configs):
     config = ga.GAConfig(population=2, num_intermediate=scene.intermediate)
     keys = jax.random.split(jax.random.key(7), 4)
     improve = jax.jit(cluster.improve, static_argnames=("motion_samples", "hood", "rounds"))
-    price = cluster.VIOLATION_PRICE
+    price = settings_lib.of_scene(scene).dp_violation_price
     for k in keys:
         chrom = random_repaired(k, problem, 2)
         hood = cluster.Neighbourhood()
-        new = improve(k, problem, chrom, 0.3, motion_samples=16, hood=hood, rounds=2)
+        new = improve(k, problem, chrom, 0.3, motion_samples=16, hood=hood, rounds=2, price=price)
         np.testing.assert_array_equal(np.asarray(new.tour), np.asarray(chrom.tour))
 
         def dp_cost(c):
@@ -174,7 +174,8 @@ def test_project_onto_lands_on_the_point_near_its_start(configs):
     it, within the limits."""
     scene = load_scene(configs / "scene2.toml")
     problem = make_problem(scene)
-    project = jax.jit(lambda q, t: cluster.project_onto(problem, q, t))
+    projection = cluster.projection_of(settings_lib.of_scene(scene))
+    project = jax.jit(lambda q, t: cluster.project_onto(problem, q, t, projection))
     chrom = random_repaired(jax.random.key(3), problem, 2)
     for k in range(4):
         q = chrom.task[k]
@@ -196,7 +197,7 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
     problem = make_problem(scene)
     r = scene.intermediate
     num, dp_legs = solve_dp(scene)  # test_seed_plans' seed_plan program
-    samples = dp_legs.motion_samples
+    samples, price = dp_legs.motion_samples, dp_legs.price
     for k in jax.random.split(jax.random.key(11), 2):
         chrom = random_repaired(k, problem, r)
         seeded, cost = cluster.seed_plan_jit(k, problem, chrom, num, dp_legs)
@@ -208,15 +209,15 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
             for i in range(4)
         ]
         nodes = float(jnp.sum(objective.config_flatness(problem, task)))
-        own = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in legs)
-        own += cluster.VIOLATION_PRICE * nodes
+        own = sum(float(t) + price * float(v) for t, v in legs)
+        own += price * nodes
         assert float(cost) <= own * (1 + 1e-5) + 1e-3
         own_legs = [
             leg_cost(problem, task[i], task[(i + 1) % 4], chrom.inter[chrom.tour[i]], samples)
             for i in range(4)
         ]
-        with_offsets = sum(float(t) + cluster.VIOLATION_PRICE * float(v) for t, v in own_legs)
-        assert float(cost) <= (with_offsets + cluster.VIOLATION_PRICE * nodes) * (1 + 1e-5) + 1e-3
+        with_offsets = sum(float(t) + price * float(v) for t, v in own_legs)
+        assert float(cost) <= (with_offsets + price * nodes) * (1 + 1e-5) + 1e-3
         plan = decode(problem, seeded, "keyed")
         tips = jax.vmap(lambda th: kinematics.tip(th, problem.link_lengths, problem.base))(
             plan.task_configs
@@ -225,7 +226,7 @@ def test_seed_plan_costs_no_more_than_its_own_configurations_moved_directly(conf
         # the DP's cost is the search's own (time, violation) of the seed
         config = ga.GAConfig(population=2, num_intermediate=r, motion_samples=samples)
         _, v = search_terms(problem, seeded, config)
-        want = float(objective.cycle_time(problem, plan)) + cluster.VIOLATION_PRICE * float(v)
+        want = float(objective.cycle_time(problem, plan)) + price * float(v)
         assert abs(float(cost) - want) <= 1e-3 * want + 1e-3
 
 
@@ -317,10 +318,13 @@ def test_pruned_detours_only_lose_on_slow_colliding_legs(configs):
     problem = make_problem(scene)
     r, n = scene.intermediate, problem.num_joints
     k1, k2 = jax.random.split(jax.random.key(2))
-    configs_, _ = cluster.coherent_candidates(k1, problem, problem.tasks, 12)
+    s = settings_lib.of_scene(scene)
+    configs_, _ = cluster.coherent_candidates(
+        k1, problem, problem.tasks, 12, cluster.projection_of(s)
+    )
     offsets = 0.15 * jax.random.normal(k2, (8, r, n))
     offsets = offsets.at[0].set(0.0)
-    price = jnp.float32(cluster.VIOLATION_PRICE)
+    price = jnp.float32(s.dp_violation_price)
     edges = jax.jit(cluster.detour_edges, static_argnums=(3, 5))
     full, _ = edges(problem, configs_, offsets, 4, price, None)
     direct, _ = edges(problem, configs_, offsets[:1], 4, price, None)

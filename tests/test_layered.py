@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxbump import load_scene, verify
+from jaxbump.evolution import settings as settings_lib
 from jaxbump.search import layered, roadmap
 from jaxbump.world.problem import Plan, make_problem
 
@@ -133,7 +134,7 @@ def test_a_descended_plan_is_collision_free_on_its_points_and_as_fast_as_its_dp(
     m, n, r = scene.num_tasks, scene.num_joints, scene.intermediate
     tour = np.arange(m)[None]
     task, inter = np.zeros((1, m, n)), np.zeros((1, m, r, n))
-    ds = layered.DescentSettings(
+    ds = layered.settings_of(settings_lib.of_scene(scene))._replace(
         plans=1, nodes=24, local=12, rounds=1, sigma=0.5, shrink=0.5, edge_samples=(8, 32)
     )
     first = layered.descend(jax.random.PRNGKey(0), problem, obs, tour, task, inter, ds)

@@ -25,20 +25,15 @@ from jaxbump.world import programs
 from jaxbump.world.problem import Plan, make_problem
 from jaxbump.world.scene import Scene
 
-# As ga.GAConfig's default violation_price (ga imports nothing from here).
-VIOLATION_PRICE = 300.0
-# Tours are enumerated exactly up to this many task points, else nearest neighbour + 2-opt.
-EXACT_TOUR_TASKS = 9
 
-
-def euclidean_tour(scene: Scene) -> list[int]:
+def euclidean_tour(scene: Scene, *, exact_up_to: int = 9) -> list[int]:
     """The shortest closed tour of the task points by Euclidean length, 1-based ids starting at
-    task 1: exact (every tour enumerated) up to EXACT_TOUR_TASKS points, else nearest neighbour
-    improved by 2-opt to a local optimum."""
+    task 1: exact (every tour enumerated: (M - 1)! of them, 40,320 at 9 points) up to
+    `exact_up_to` points, else nearest neighbour improved by 2-opt to a local optimum."""
     pts = np.asarray(scene.tasks, float)
     m = len(pts)
     dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-    if m <= EXACT_TOUR_TASKS:
+    if m <= exact_up_to:
         rest = np.array(list(itertools.permutations(range(1, m))), int).reshape(-1, m - 1)
         tours = np.concatenate([np.zeros((len(rest), 1), int), rest], axis=1)
         lengths = dist[tours, np.roll(tours, -1, axis=1)].sum(axis=1)
@@ -59,8 +54,10 @@ def euclidean_tour(scene: Scene) -> list[int]:
     return [i + 1 for i in tour]
 
 
-@programs.jit(static_argnames=("num_candidates", "num_intermediate", "motion_samples"))
-def _dp(key, problem, tour, *, num_candidates, num_intermediate, motion_samples):
+@programs.jit(
+    static_argnames=("violation_price", "num_candidates", "num_intermediate", "motion_samples")
+)
+def _dp(key, problem, tour, *, violation_price, num_candidates, num_intermediate, motion_samples):
     targets = problem.tasks[tour]
     configs, miss = cluster.ik_samples(key, problem, targets, num_candidates)  # (M, K, n)
     flat = jax.vmap(lambda c: objective.config_flatness(problem, c))(configs)
@@ -68,7 +65,7 @@ def _dp(key, problem, tour, *, num_candidates, num_intermediate, motion_samples)
     offsets = jnp.zeros((tour.shape[0], num_intermediate, problem.num_joints), configs.dtype)
     # violation priced as the search prices it: seconds of cycle time per unit of Flat
     w = problem.weights
-    price = objective.flat_weight(w, VIOLATION_PRICE) / jnp.maximum(w[0], 1e-12)
+    price = objective.flat_weight(w, violation_price) / jnp.maximum(w[0], 1e-12)
     choice, _, cost = cluster.optimize(problem, offsets, configs, node, motion_samples, price)
     task = jnp.take_along_axis(configs, choice[:, None, None], axis=1)[:, 0]
     return task, cost
@@ -81,10 +78,13 @@ def candidate_dp(
     seed: int = 0,
     num_candidates: int = 64,
     motion_samples: int = 16,
+    violation_price: float = 300.0,
 ) -> tuple[Plan, Verification]:
     """The decoupled plan for `tour` (1-based; default the shortest Euclidean tour): the best
     combination of `num_candidates` IK candidates per task by the DP, each leg a direct move
-    (its r intermediates on the straight joint-space line). Returns (Plan, the exact check)."""
+    (its r intermediates on the straight joint-space line), violation priced as the default
+    preset's search prices it (`violation_price`, [ga] violation_price). Returns (Plan, the
+    exact check)."""
     tour = euclidean_tour(scene) if tour is None else list(tour)
     problem = make_problem(scene)
     ids = jnp.asarray(np.asarray(tour) - 1, jnp.int32)
@@ -92,6 +92,7 @@ def candidate_dp(
         jax.random.key(seed),
         problem,
         ids,
+        violation_price=float(violation_price),
         num_candidates=num_candidates,
         num_intermediate=scene.intermediate,
         motion_samples=motion_samples,

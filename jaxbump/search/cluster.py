@@ -13,13 +13,14 @@ perturbations of it on both elbow branches, fresh IK samples over the whole join
 leg between two candidates costed exactly as the search costs it (`leg_cost`: eq. 6 over its
 r + 1 moves, Flat of its intermediates and motion samples), with its intermediate offsets or
 without, and `cycle_dp` picks the cheapest combination. Slot 0 is the chromosome itself, so a
-round is never worse than its start (by the DP's cost: time plus VIOLATION_PRICE seconds per
+round is never worse than its start (by the DP's cost: time plus `price` seconds per
 unit of violation). As a refinement of GA results on Scene II it
 moves a plan by under 1%; it is a tested building block, not in the default GA.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from typing import NamedTuple
@@ -34,13 +35,9 @@ from jaxbump.model.chromosome import REACH_TOLERANCE, Chromosome
 from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 
-# Seconds the DP charges per unit of violation (Flat, unit heights): a link point on the outer
-# fringe of a bump (S_z ~ 1e-2 at one of 64 points: Flat ~ 1.6e-4) costs 16 s, more than any
-# time a move saves on the scenes we know.
-VIOLATION_PRICE = 1e5
-
-
-# Violation given to a candidate whose tip misses its point: never chosen over a real one.
+# Violation given to a candidate whose tip misses its point: a sentinel, not a tuning number.
+# At a price of 1 s a unit or more (the schema's least dp_violation_price) it costs more than
+# every real cycle, so the DP never chooses such a node over one on its point.
 BAD = 1e3
 
 
@@ -178,18 +175,16 @@ def cycle_dp(node, edge):
     return choices[best], totals[best]
 
 
-def optimize(
-    problem: Problem, offsets, configs, node_violation, motion_samples: int, price=VIOLATION_PRICE
-):
+def optimize(problem: Problem, offsets, configs, node_violation, motion_samples: int, price):
     """One configuration per tour position out of `configs` (M, C, n), by `cycle_dp`.
 
     offsets (M, r, n): the keyed offsets of the leg leaving each tour position. Every leg
     between candidates a at position i and b at i + 1 is costed as the search costs it
     (`leg_cost`) twice, with its offsets and with none (the direct move), and the cheaper
-    counts; so the DP's cost of slot 0 with the offsets is the search's (time plus
-    VIOLATION_PRICE per unit of violation), and the DP never returns a worse combination than
-    slot 0. `price`: seconds per unit of violation. Returns (choice (M,) int32, direct (M,)
-    bool: the leg leaving position i drops its offsets, cost ()).
+    counts; so the DP's cost of slot 0 with the offsets is the search's (time plus `price`
+    seconds per unit of violation), and the DP never returns a worse combination than slot 0.
+    Returns (choice (M,) int32, direct (M,) bool: the leg leaving position i drops its offsets,
+    cost ()).
     """
     price = jnp.asarray(price, configs.dtype)
     nxt = jnp.roll(configs, -1, axis=0)  # candidates of position i + 1
@@ -209,17 +204,20 @@ def optimize(
     return choice, chosen_direct, cost
 
 
-def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int, hood, rounds):
+def improve(
+    key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int, hood, rounds, price
+):
     """`rounds` rounds of cluster optimization of one keyed chromosome for its own tour: each
     draws `candidates` around the current configurations and keeps the DP's choice (and which
-    legs go direct). The tour is kept. Returns the Chromosome."""
+    legs go direct), violation charged at `price` seconds a unit. The tour is kept. Returns the
+    Chromosome."""
     targets = problem.tasks[chrom.tour]
 
     def round_(i, carry):
         task, offsets = carry
         k = jax.random.fold_in(key, i)
         configs, node_v = candidates(k, problem, task, targets, sigma / (1.0 + i), hood)
-        choice, direct, _ = optimize(problem, offsets, configs, node_v, motion_samples)
+        choice, direct, _ = optimize(problem, offsets, configs, node_v, motion_samples, price)
         task = jnp.take_along_axis(configs, choice[:, None, None], axis=1)[:, 0]
         return task, jnp.where(direct[:, None, None], 0.0, offsets)
 
@@ -234,6 +232,23 @@ def improve(key, problem: Problem, chrom: Chromosome, sigma, motion_samples: int
 # ---- the seed between runs: coherent candidates and legs with detours ----
 
 
+class Projection(NamedTuple):
+    """How `toward_onto` and `project_onto` move a configuration toward a task point (static).
+
+    steps:   damped least squares steps.
+    damping: lambda of each step, (J J^T + lambda I)^-1 in time-scaled joints: it bounds the
+             step near a singular posture (a stretched or folded arm).
+    """
+
+    steps: int
+    damping: float
+
+
+def projection_of(s) -> Projection:
+    """The projection's settings from Settings `s` ([ga] project_steps, project_damping)."""
+    return Projection(int(s.project_steps), float(s.project_damping))
+
+
 class Legs(NamedTuple):
     """How the seed's DP costs the legs between candidates (static: a hashable jit argument).
 
@@ -246,19 +261,34 @@ class Legs(NamedTuple):
                     and 3 keys, 8 gives the same DP cost as trying every leg on Scenes II and
                     III, 4x and 5x faster (9.5 -> 2.4 s, 16.6 -> 3.3 s); 16 lost 1% on one
                     Scene II key.
+    price:          seconds the DP charges per unit of violation (Flat, unit heights). At 1e5
+                    a link point on the outer fringe of a bump (S_z ~ 1e-2 at one of 64
+                    points: Flat ~ 1.6e-4) costs 16 s, more than any time a move saves on the
+                    scenes we know.
+    projection:     how the coherent candidates are projected onto their points.
     """
 
     motion_samples: int
     detours: int
     sigma: float
     prune: int
+    price: float
+    projection: Projection
 
 
 def legs_of(s, motion_samples: int | None = None) -> Legs:
     """The seed's Legs from Settings `s` ([ga] dp_motion_samples, dp_detours, dp_detour_sigma,
-    dp_detour_prune); `motion_samples` replaces dp_motion_samples (the screen's)."""
+    dp_detour_prune, dp_violation_price, project_steps, project_damping); `motion_samples`
+    replaces dp_motion_samples (the screen's)."""
     samples = s.dp_motion_samples if motion_samples is None else motion_samples
-    return Legs(int(samples), int(s.dp_detours), float(s.dp_detour_sigma), int(s.dp_detour_prune))
+    return Legs(
+        int(samples),
+        int(s.dp_detours),
+        float(s.dp_detour_sigma),
+        int(s.dp_detour_prune),
+        float(s.dp_violation_price),
+        projection_of(s),
+    )
 
 
 class Screen(NamedTuple):
@@ -282,32 +312,29 @@ def screen_of(s) -> Screen:
     return Screen(int(s.screen_candidates), legs, int(s.screen_all_tours))
 
 
-# Damped-least-squares steps (and damping) of `project_onto`.
-PROJECT_STEPS = 30
-PROJECT_DAMPING = 1e-3
-
-
-def toward_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
+def toward_onto(problem: Problem, q, target, projection: Projection):
     """(n,) the damped least squares part of `project_onto`: from q (n,) toward `target` (2,)
     in time-scaled joints (theta_j / thetadot_j, so each step is the least joint *time*), kept
     in the limits; the tip is near the target, not on it."""
     lengths, base, lo, hi = problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi
     scale = problem.joint_velocity  # theta = scale * s: s in seconds of joint motion
+    damping = projection.damping * jnp.eye(2)
 
     def step(theta, _):
         jac = jax.jacfwd(kinematics.tip)(theta, lengths, base) * scale  # d tip / d s
         err = target - kinematics.tip(theta, lengths, base)
-        ds = jac.T @ jnp.linalg.solve(jac @ jac.T + PROJECT_DAMPING * jnp.eye(2), err)
+        ds = jac.T @ jnp.linalg.solve(jac @ jac.T + damping, err)
         return jnp.clip(theta + scale * ds, lo, hi), None
 
-    return jax.lax.scan(step, chrom_lib.in_limits(problem, q), None, length=steps)[0]
+    start = chrom_lib.in_limits(problem, q)
+    return jax.lax.scan(step, start, None, length=projection.steps)[0]
 
 
-def project_onto(problem: Problem, q, target, steps: int = PROJECT_STEPS):
+def project_onto(problem: Problem, q, target, projection: Projection):
     """A configuration with the tip on `target` (2,) near q (n,): `toward_onto`, then
     `kinematics.reach_task` to land exactly. Returns (config (n,), miss)."""
     lengths, base, lo, hi = problem.link_lengths, problem.base, problem.joint_lo, problem.joint_hi
-    theta = toward_onto(problem, q, target, steps)
+    theta = toward_onto(problem, q, target, projection)
     theta = kinematics.reach_task(theta, target, lengths, base, lo, hi)
     return theta, jnp.linalg.norm(kinematics.tip(theta, lengths, base) - target)
 
@@ -321,20 +348,22 @@ def _from_shared_draws(key, problem: Problem, targets, num: int, onto):
     return jax.lax.map(lambda t: each(q, t), targets)
 
 
-def coherent_starts(key, problem: Problem, targets, num: int):
+def coherent_starts(key, problem: Problem, targets, num: int, projection: Projection):
     """(T, num, n): `coherent_candidates` before their exact landing (`toward_onto` of each
     random configuration q_k toward every target), for a caller that lands them in one batch
     with other configurations (`solve_onto`)."""
-    return _from_shared_draws(key, problem, targets, num, toward_onto)
+    toward = functools.partial(toward_onto, projection=projection)
+    return _from_shared_draws(key, problem, targets, num, toward)
 
 
-def coherent_candidates(key, problem: Problem, targets, num: int):
+def coherent_candidates(key, problem: Problem, targets, num: int, projection: Projection):
     """`num` configurations per target (T, 2) that belong together: candidate k of every
     target is the projection (`project_onto`) of one random configuration q_k, so candidates
     k of two targets are close in joint time whenever both IK manifolds pass near q_k, the
     posture a whole cycle can keep. (Independent samples per target rarely line up so.)
     Returns (configs (T, num, n), miss (T, num))."""
-    return _from_shared_draws(key, problem, targets, num, project_onto)
+    onto = functools.partial(project_onto, projection=projection)
+    return _from_shared_draws(key, problem, targets, num, onto)
 
 
 def detour_edges(problem: Problem, configs, detours, motion_samples: int, price, keep=None):
@@ -425,14 +454,14 @@ def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, legs: Legs
     legs) and D - 1 sampled offsets of r intermediates (`legs`), the violation price and the
     pruning's `keep`."""
     key_q, key_d = jax.random.split(key)
-    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1)
+    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1, legs.projection)
     configs, node = _with_own(problem, own, targets, coherent, miss)
     shape = (legs.detours - 1, r, own.shape[-1])
     sampled = legs.sigma * jax.random.normal(key_d, shape, configs.dtype)
     offsets = jnp.concatenate(
         [jnp.zeros_like(sampled[:1]), own_inter.astype(configs.dtype), sampled]
     )
-    price = jnp.asarray(VIOLATION_PRICE, configs.dtype)
+    price = jnp.asarray(legs.price, configs.dtype)
     return configs, node, offsets, price, max(1, num * num // legs.prune)
 
 
@@ -442,7 +471,7 @@ def seed_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, t
     different candidates at tour position 0 (`cycle_dp_all`), cheapest first, over legs with
     `legs.detours` detours (`detour_edges`, the direct move among them, tried on the fastest
     1 / legs.prune of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
-    (Chromosome with a leading axis `top`, their DP costs (top,): time s + VIOLATION_PRICE x
+    (Chromosome with a leading axis `top`, their DP costs (top,): time s + legs.price x
     violation)."""
     configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs)
     choices, totals = cycle_dp_all(node, edge)
@@ -497,7 +526,7 @@ def fold_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
     cycles together, and its cheapest ones stay in the basin of the chromosome's own
     configurations, whose legs its own offsets fit; here every posture family gets a plan for
     the refinement to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
-    VIOLATION_PRICE x violation, inf where some position has no candidate of signature s)."""
+    legs.price x violation, inf where some position has no candidate of signature s)."""
     configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs)
     folds = fold_signature(configs)  # (M, C)
 
@@ -510,7 +539,7 @@ def fold_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
 
 def seed_plan(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
     """A keyed chromosome for `chrom`'s tour: `seed_plans`' cheapest. Returns
-    (Chromosome, its DP cost: time s + VIOLATION_PRICE x violation)."""
+    (Chromosome, its DP cost: time s + legs.price x violation)."""
     plans, costs = seed_plans(key, problem, chrom, num, legs, 1)
     return jax.tree_util.tree_map(lambda x: x[0], plans), costs[0]
 

@@ -46,7 +46,7 @@ from jaxbump.model import kinematics
 from jaxbump.model.chromosome import REACH_TOLERANCE, in_limits
 from jaxbump.search import legs as legs_lib
 from jaxbump.search import roadmap as roadmap_lib
-from jaxbump.search.cluster import coherent_starts, solve_onto
+from jaxbump.search.cluster import Projection, coherent_starts, projection_of, solve_onto
 from jaxbump.world import programs
 from jaxbump.world.problem import Problem
 
@@ -61,6 +61,7 @@ class DescentSettings(NamedTuple):
     sigma: float  # rad, the neighbourhood of the first round
     shrink: float  # sigma's factor after a round without gain
     edge_samples: tuple[int, ...]  # poses an edge is tried with, increasing
+    projection: Projection  # how the fresh task candidates are moved toward their points
 
 
 def settings_of(s) -> DescentSettings:
@@ -73,6 +74,7 @@ def settings_of(s) -> DescentSettings:
         sigma=s.descent_sigma,
         shrink=s.descent_shrink,
         edge_samples=roadmap_lib.edge_stages(s.roadmap_edge_samples),
+        projection=projection_of(s),
     )
 
 
@@ -120,10 +122,22 @@ def _inter_layer(key, problem: Problem, own, sigma, k: int, local: int):
     return jnp.concatenate([own[None], near, fresh])
 
 
-def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: int) -> Layers:
+def layers(
+    key,
+    problem: Problem,
+    obs,
+    tour,
+    task,
+    inter,
+    sigma,
+    k: int,
+    local: int,
+    projection: Projection,
+) -> Layers:
     """The Layers around P incumbents: tour (P, M), task (P, M, n) and inter (P, M, r, n) in
-    tour order, sigma (P,) rad. One IK batch and one clearance batch: a program that compiles
-    each once."""
+    tour order, sigma (P,) rad, k nodes a layer of which `local` neighbours, the fresh task
+    nodes moved toward their points by `projection`. One IK batch and one clearance batch: a
+    program that compiles each once."""
     p, m, r = inter.shape[0], inter.shape[1], inter.shape[2]
     key_t, key_i = jax.random.split(key)
     targets = problem.tasks[tour]  # (P, M, 2)
@@ -136,7 +150,7 @@ def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: 
     # projection of one random configuration (`cluster.coherent_starts`), so that a whole
     # cycle in another posture basin is in the graph, not only single nodes of it
     keys_c = jax.random.split(jax.random.fold_in(key, 1), p)
-    fresh = jax.vmap(lambda kk, tg: coherent_starts(kk, problem, tg, k - 1 - local))(
+    fresh = jax.vmap(lambda kk, tg: coherent_starts(kk, problem, tg, k - 1 - local, projection))(
         keys_c, targets
     )
 
@@ -158,7 +172,7 @@ def layers(key, problem: Problem, obs, tour, task, inter, sigma, k: int, local: 
 
 # once a round, compiled at LLVM's level 1: at Scene III's size it compiles in 10.5 s (the
 # IK, its projections and the clearance of every node), at level 3 in 44 s; it runs in 0.04 s
-_layers_jit = programs.jit(layers, static_argnums=(7, 8), once=True)
+_layers_jit = programs.jit(layers, static_argnums=(7, 8, 9), once=True)
 
 
 def layer_pairs(r: int) -> list[tuple[int, int]]:
@@ -416,6 +430,7 @@ def descend(key, problem: Problem, obs, tour, task, inter, ds: DescentSettings) 
             jnp.asarray(sigma),
             ds.nodes,
             ds.local,
+            ds.projection,
         )
         w = certify_graph(problem, obs, lay, ds.edge_samples)
         nodes, _ = leg_nodes(lay)
