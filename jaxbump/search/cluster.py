@@ -446,15 +446,28 @@ def cycle_cost(node, edge):
     return jnp.min(paths + edge[m - 1].T)
 
 
-def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, legs: Legs, own_inter):
+def dp_coherent(key, problem: Problem, tour, num: int, projection: Projection):
+    """The coherent candidates the DP inputs of `key` hold (`_dp_inputs`): `num` - 1 for each
+    point of problem.tasks[tour] (T,), from the key's first half. Returns (configs
+    (T, num - 1, n), miss (T, num - 1))."""
+    key_q = jax.random.split(key)[0]
+    return coherent_candidates(key_q, problem, problem.tasks[tour], num - 1, projection)
+
+
+def _dp_inputs(
+    key, problem: Problem, own, targets, r: int, num: int, legs: Legs, own_inter, coherent=None
+):
     """What `seed_plan` and `screen_tours` give the cycle DP, from one key: the candidates
-    (T, num, n) (`own` (T, n) in slot 0, num - 1 coherent ones for `targets` (T, 2)), their
+    (T, num, n) (`own` (T, n) in slot 0, num - 1 coherent ones for `targets` (T, 2), or
+    `coherent` (configs, miss) as `dp_coherent` computes them from the same key), their
     node violations, the detours (D + M, r, n): the direct move, the chromosome's own keyed
     offsets `own_inter` (M, r, n) (so slot 0's cycle costs no more than the chromosome's own
     legs) and D - 1 sampled offsets of r intermediates (`legs`), the violation price and the
     pruning's `keep`."""
     key_q, key_d = jax.random.split(key)
-    coherent, miss = coherent_candidates(key_q, problem, targets, num - 1, legs.projection)
+    if coherent is None:
+        coherent = coherent_candidates(key_q, problem, targets, num - 1, legs.projection)
+    coherent, miss = coherent
     configs, node = _with_own(problem, own, targets, coherent, miss)
     shape = (legs.detours - 1, r, own.shape[-1])
     sampled = legs.sigma * jax.random.normal(key_d, shape, configs.dtype)
@@ -465,22 +478,25 @@ def _dp_inputs(key, problem: Problem, own, targets, r: int, num: int, legs: Legs
     return configs, node, offsets, price, max(1, num * num // legs.prune)
 
 
-def seed_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, top: int = 1):
+def seed_plans(
+    key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, top: int = 1, coherent=None
+):
     """`top` keyed chromosomes for `chrom`'s tour from `num` - 1 coherent candidates per task
     plus the chromosome's own configurations (slot 0): the cheapest cycles through `top`
     different candidates at tour position 0 (`cycle_dp_all`), cheapest first, over legs with
     `legs.detours` detours (`detour_edges`, the direct move among them, tried on the fastest
-    1 / legs.prune of each layer's colliding legs). Row 0 is `seed_plan`'s plan. Returns
+    1 / legs.prune of each layer's colliding legs). Row 0 is `seed_plan`'s plan. `coherent`:
+    the coherent candidates when the caller has them (`dp_coherent` of the same key). Returns
     (Chromosome with a leading axis `top`, their DP costs (top,): time s + legs.price x
     violation)."""
-    configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs)
+    configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs, coherent)
     choices, totals = cycle_dp_all(node, edge)
     order = jnp.argsort(totals, stable=True)[:top]  # the first of equals, as cycle_dp
     plans = jax.vmap(lambda c: _plan_of(chrom, configs, offsets, which, c))(choices[order])
     return plans, totals[order]
 
 
-def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
+def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, coherent=None):
     """The cycle DP's inputs for `chrom`'s tour (`_dp_inputs`, `detour_edges`): candidates
     (M, num, n) in tour order, node costs (M, num) and edges (M, num, num) both in seconds
     (violation priced), the detours' offsets (D, r, n) and which detour each edge takes."""
@@ -494,6 +510,7 @@ def _tour_legs(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
         num,
         legs,
         chrom.inter,
+        coherent,
     )
     edge, which = detour_edges(problem, configs, offsets, legs.motion_samples, price, keep)
     return configs, price * node, offsets, edge, which
@@ -519,15 +536,16 @@ def fold_signature(configs) -> jax.Array:
     return bent.astype(jnp.int32) @ (2 ** jnp.arange(configs.shape[-1] - 1, dtype=jnp.int32))
 
 
-def fold_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
+def fold_plans(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, coherent=None):
     """One keyed chromosome per fold signature for `chrom`'s tour: the cheapest cycle (the
     cycle DP) whose candidate at every tour position has signature s (`fold_signature`), over
     the candidates and legs `seed_plans` uses with the same arguments. `seed_plans` ranks all
     cycles together, and its cheapest ones stay in the basin of the chromosome's own
     configurations, whose legs its own offsets fit; here every posture family gets a plan for
-    the refinement to finish. Returns (Chromosome with a leading axis 2^(n - 1), DP costs: time s +
-    legs.price x violation, inf where some position has no candidate of signature s)."""
-    configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs)
+    the refinement to finish. `coherent` as in `seed_plans`. Returns (Chromosome with a
+    leading axis 2^(n - 1), DP costs: time s + legs.price x violation, inf where some position
+    has no candidate of signature s)."""
+    configs, node, offsets, edge, which = _tour_legs(key, problem, chrom, num, legs, coherent)
     folds = fold_signature(configs)  # (M, C)
 
     def plan(s):
@@ -545,8 +563,23 @@ def seed_plan(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
 
 
 seed_plan_jit = programs.jit(seed_plan, static_argnums=(3, 4))
-seed_plans_jit = programs.jit(seed_plans, static_argnums=(3, 4, 5))
-fold_plans_jit = programs.jit(fold_plans, static_argnums=(3, 4))
+# The IK of the coherent candidates is a program of its own: the seeds, the final DP plans and
+# the fold plans would otherwise each compile it into theirs.
+_coherent_jit = programs.jit(dp_coherent, static_argnums=(3, 4))
+_seed_plans_given = programs.jit(seed_plans, static_argnums=(3, 4, 5))
+_fold_plans_given = programs.jit(fold_plans, static_argnums=(3, 4))
+
+
+def seed_plans_jit(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs, top: int = 1):
+    """`seed_plans`, compiled as two programs (`dp_coherent`, then the rest)."""
+    coherent = _coherent_jit(key, problem, chrom.tour, num, legs.projection)
+    return _seed_plans_given(key, problem, chrom, num, legs, top, coherent)
+
+
+def fold_plans_jit(key, problem: Problem, chrom: Chromosome, num: int, legs: Legs):
+    """`fold_plans`, compiled as `seed_plans_jit` is."""
+    coherent = _coherent_jit(key, problem, chrom.tour, num, legs.projection)
+    return _fold_plans_given(key, problem, chrom, num, legs, coherent)
 
 
 def screened_tours(tour, all_tours: int) -> jax.Array:
