@@ -294,6 +294,18 @@ def summary(rows) -> str:
     return "\n".join(lines)
 
 
+def seeds_text(seeds) -> str:
+    """'0-4' for [0, 1, 2, 3, 4], '0-2,5' for [0, 1, 2, 5]: the seed grammar's text."""
+    runs, start = [], None
+    for i, s in enumerate(seeds):
+        if start is None:
+            start = s
+        if i + 1 == len(seeds) or seeds[i + 1] != s + 1:
+            runs.append(f"{start}" if start == s else f"{start}-{s}")
+            start = None
+    return ",".join(runs)
+
+
 def figure(rows, path):
     names = list(dict.fromkeys(r["scene"] for r in rows))
     presets = list(dict.fromkeys(r["preset"] for r in rows))
@@ -310,7 +322,10 @@ def figure(rows, path):
     ax.axhline(0.1, color="gray", ls=":", lw=1)
     ax.set_xticks(range(len(names)), names, rotation=20)
     ax.set_ylabel("gap to the reference (%; 1e-4: at it or below)")
-    ax.set_title("jaxbump quality, seeds 0-9 (x: not ok, i.e. collides or misses a point)")
+    seeds = sorted({int(r["seed"]) for r in rows})
+    ax.set_title(
+        f"jaxbump quality, seeds {seeds_text(seeds)} (x: not ok: collides or misses a point)"
+    )
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
