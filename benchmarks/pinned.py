@@ -8,9 +8,9 @@ that a change that should not change behaviour (a restructuring) can be shown to
 `wall_time_s`, the one field that depends on the machine's load) to FILE, with the settings used.
 --check solves again with FILE's settings and reports every document that differs, key by key;
 it exits 1 on any difference. --small: the test suite's settings (SMALL, a population of 16 for
-4 generations, 16 cluster candidates per task, every stage of the default solve after the GA
-still run); without it, the scenes' own defaults (`jaxbump solve`), about 1-2 min a solve on
-2 cores.
+4 generations, 16 cluster candidates per task, a descent of 2 rounds on 16 nodes a layer, every
+stage of the default solve after the GA still run); without it, the scenes' own defaults
+(`jaxbump solve`), about 1-2 min a solve on 2 cores.
 
 tests/data/pinned_small.json holds the --small documents of seeds 0-2 (tests/test_pinned.py
 holds the suite's solves to tolerances of them on any machine; this script compares every bit,
@@ -34,7 +34,16 @@ SCENES = ("scene1", "scene2", "scene3")
 # cluster_seed 16 (the default 128), roadmap 16 and roadmap_vias 120 (64 and 1600): the cluster
 # DP's and the roadmap's stages run as in the default solve, on fewer candidates per task, so
 # that the suite's three scenes x three seeds take less time.
-SMALL = {"population": 16, "generations": 4, "cluster_seed": 16, "roadmap": 16, "roadmap_vias": 120}
+SMALL = {
+    "population": 16,
+    "generations": 4,
+    "cluster_seed": 16,
+    "roadmap": 16,
+    "roadmap_vias": 120,
+    "descent_nodes": 16,
+    "descent_local": 8,
+    "descent_rounds": 2,
+}
 
 
 def document(scene_name: str, seed: int, overrides: dict) -> dict:

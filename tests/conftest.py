@@ -29,6 +29,9 @@ SMALL = {
     "cluster_seed": 16,
     "roadmap": 16,
     "roadmap_vias": 120,
+    "descent_nodes": 16,
+    "descent_local": 8,
+    "descent_rounds": 2,
 }
 
 
@@ -78,6 +81,7 @@ two_opt = 0
 elbow_flip = false
 refine_pool = 0
 roadmap = 0
+descent = 0
 """
 
 

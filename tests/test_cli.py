@@ -81,6 +81,7 @@ def _check_anytime_rows(scene, doc, path):
         "final_dp",
         "refine_pool",
         "roadmap",
+        "descent",
         "choice",
     ]
     assert all(int(r["evaluations"]) == pop * (len(ga) + runs) for r in after)

@@ -162,8 +162,8 @@ def test_a_solve_with_the_descent_is_never_slower_than_without_and_stays_free():
     from jaxbump import solve
 
     scene = load_scene(CONFIGS / "scene1.toml")  # the SMALL programs other files compile
-    without = solve(scene, seed=0, **SMALL).result.to_dict()
-    small = dict(descent=2, descent_nodes=16, descent_local=8, descent_rounds=2)
-    with_it = solve(scene, seed=0, **SMALL, **small).result.to_dict()
+    assert SMALL.get("descent", 4) > 0  # the default preset's descent, on a small graph
+    without = solve(scene, seed=0, **{**SMALL, "descent": 0}).result.to_dict()
+    with_it = solve(scene, seed=0, **SMALL).result.to_dict()
     assert with_it["collision_free"] and not collides(scene, with_it, max_step=5e-4)
     assert with_it["cycle_time"] <= without["cycle_time"]

@@ -356,7 +356,7 @@ def test_with_no_free_plan_in_the_pool_a_probe_roadmap_gives_the_roadmap_its_bou
     from jaxbump.search import solver
 
     scene = load_scene(CONFIGS / "scene1.toml")
-    tiny = dict(population=4, generations=1, runs=1, cluster_seed=0, refine_pool=0)
+    tiny = dict(population=4, generations=1, runs=1, cluster_seed=0, refine_pool=0, descent=0)
     tiny |= {k: SMALL[k] for k in ("roadmap", "roadmap_vias")}
     alone = solve(scene, seed=0, **{**tiny, "roadmap": 0}).result.to_dict()
     assert not alone["collision_free"]

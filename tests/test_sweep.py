@@ -89,17 +89,21 @@ def test_each_run_is_the_solves_search(configs, tmp_path, monkeypatch):
     monkeypatch.setattr(sweep_lib, "finish", spy_finish)
     monkeypatch.setattr(sweep_lib.runs_lib, "next_start", spy_next_start)
     # the batch of test_two_seeds_by_two_rates_in_one_program (its compiled GA) in two runs,
-    # with the cluster DP's and the roadmap's sizes of conftest.SMALL (the pinned solve's
-    # compiled programs) and the refinement of one batch of candidates (pool.REFINE_BATCH)
+    # with the cluster DP's, the roadmap's and the descent's sizes of conftest.SMALL (the pinned
+    # solve's compiled programs) and the refinement of one batch of candidates (pool.REFINE_BATCH)
     ga_table = SWEEP_GA.replace("runs = 1", "runs = 2").replace(
         "refine_pool = 0", "refine_pool = 4"
     )
-    ga_table = ga_table.replace("roadmap = 0\n", "")
-    ga_table += "".join(f"{k} = {SMALL[k]}\n" for k in ("cluster_seed", "roadmap", "roadmap_vias"))
+    ga_table = ga_table.replace("roadmap = 0\n", "").replace("descent = 0\n", "")
+    small_keys = ("cluster_seed", "roadmap", "roadmap_vias", "descent_nodes", "descent_local")
+    ga_table += "".join(f"{k} = {SMALL[k]}\n" for k in (*small_keys, "descent_rounds"))
     spec = tmp_path / "spec.toml"
     spec.write_text(spec_text(configs, "seeds = [0, 1]\nmutation_rate = [0.02, 0.08]\n" + ga_table))
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    assert finished == [(2, ["runs", "mirror", "final_dp", "refine_pool", "roadmap", "choice"])] * 4
+    assert (
+        finished
+        == [(2, ["runs", "mirror", "final_dp", "refine_pool", "roadmap", "descent", "choice"])] * 4
+    )
     assert len(seeded) == 4 and all(float(f) == 0.0 for f in seeded)  # the seed fixes the tour
     scene = load_scene(configs / "scene1.toml")
     with open(tmp_path / "out" / "sweep.csv") as f:

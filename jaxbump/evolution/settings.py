@@ -193,6 +193,7 @@ PRESETS = {
         "refine_pool": 0,
         "mirror_plans": 0,
         "roadmap": 0,
+        "descent": 0,
     },
     "default": {
         # 300 against 500 generations a run, seeds 0-9: Scene III
@@ -219,6 +220,7 @@ PRESETS = {
         "refine_pool": 16,
         "mirror_plans": 15,
         "roadmap": 64,
+        "descent": 4,
     },
 }
 

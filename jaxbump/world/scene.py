@@ -269,7 +269,7 @@ _SCHEMA: dict[str, dict[str, tuple[_Check, Any]]] = {
         "roadmap_probe_vias": (integer(0, 100_000), 200),
         # The layered descent (jaxbump.search.layered): the exact DP over configurations for
         # the fastest tours of the pool, iterated around them; its plans join the candidates.
-        "descent": (integer(0, 1024), 0),
+        "descent": (integer(0, 1024), None),  # the preset's
         "descent_nodes": (integer(2, 4096), 48),
         "descent_local": (integer(0, 4096), 32),
         "descent_rounds": (integer(0, 10_000), 8),
