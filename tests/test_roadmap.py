@@ -347,9 +347,9 @@ def test_a_solve_with_the_roadmap_is_never_slower_than_without_and_stays_free():
 
 def test_with_no_free_plan_in_the_pool_a_probe_roadmap_gives_the_roadmap_its_bound(monkeypatch):
     """A GA too small to find a free plan on Scene I (4 individuals, one generation, no DP, no
-    refinement): without the roadmap the plan collides; with it, the probe roadmap is built
-    first with every edge tried, the full one after it with a finite bound, and the plan is
-    collision-free by shapely with its tips on their points."""
+    descent, no refinement): without the roadmap the plan collides; with it, the probe roadmap
+    is built first with every edge tried, the full one after it with a finite bound, and the
+    plan is collision-free by shapely with its tips on their points."""
     from conftest import SMALL
 
     from jaxbump import solve
