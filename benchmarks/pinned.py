@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENES = ("scene1", "scene2", "scene3")
 # cluster_seed 16 (the default 128), roadmap 16 and roadmap_vias 120 (64 and 1600): the cluster
 # DP's and the roadmap's stages run as in the default solve, on fewer candidates per task, so
-# that the suite's three scenes x three seeds take less time.
+# that the suite's three scenes x three seeds take less time. The test suite's small solve is
+# this dict (tests/conftest.py loads it from here).
 SMALL = {
     "population": 16,
     "generations": 4,

@@ -1,4 +1,6 @@
+import importlib.util
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,20 +21,25 @@ if _cache:
 else:
     os.environ.setdefault("JAXBUMP_CACHE", "off")
 
-# The small solve of tests/data/pinned_small.json (benchmarks/pinned.py SMALL; test_pinned.py
-# checks the two agree): every stage of the default solve on a small GA. A test that solves a
-# shipped scene with these settings loads the pinned test's compiled programs from the shared
-# cache instead of compiling its own.
-SMALL = {
-    "population": 16,
-    "generations": 4,
-    "cluster_seed": 16,
-    "roadmap": 16,
-    "roadmap_vias": 120,
-    "descent_nodes": 16,
-    "descent_local": 8,
-    "descent_rounds": 2,
-}
+def pinned_module():
+    """benchmarks/pinned.py as a module (it imports only the standard library and its folder's
+    `cli_args`)."""
+    path = ROOT / "benchmarks" / "pinned.py"
+    spec = importlib.util.spec_from_file_location("pinned", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(path.parent))  # its `cli_args`
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(path.parent))
+    return module
+
+
+# The small solve of tests/data/pinned_small.json (benchmarks/pinned.py SMALL, defined there
+# once; test_pinned.py checks the file was written with it): every stage of the default solve
+# on a small GA. A test that solves a shipped scene with these settings loads the pinned test's
+# compiled programs from the shared cache instead of compiling its own.
+SMALL = pinned_module().SMALL
 
 
 def scene_with_ga(folder: Path, name: str, keys: dict) -> Path:

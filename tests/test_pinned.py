@@ -11,14 +11,12 @@ benchmarks/pinned.py (by hand):
     python benchmarks/pinned.py --check tests/data/pinned_small.json
 """
 
-import importlib.util
 import json
-import sys
 
 import numpy as np
 import pytest
 from collision_oracle import arm_points, collides
-from conftest import ROOT, SMALL
+from conftest import ROOT, SMALL, pinned_module
 
 from jaxbump import load_scene, solve
 
@@ -27,22 +25,10 @@ WANT = json.loads(PINNED.read_text())
 SLACK = 1.02  # the best and median cycle time may be at most this much above the pinned
 
 
-def _pinned_module():
-    path = ROOT / "benchmarks" / "pinned.py"
-    spec = importlib.util.spec_from_file_location("pinned", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(path.parent))  # its `cli_args`
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(path.parent))
-    return module
-
-
 def test_the_pinned_settings_are_the_suites_small_solve():
     """conftest.SMALL (other tests' small solves, sharing the compiled programs) is what the
     pinned file was made with, and what benchmarks/pinned.py --small writes."""
-    assert WANT["settings"] == SMALL == _pinned_module().SMALL
+    assert WANT["settings"] == SMALL == pinned_module().SMALL
 
 
 def cycle_time(scene, doc) -> float:
